@@ -1,0 +1,351 @@
+"""Raw batches -> canonical ``Log``: decoding, mapping, ordering and checks.
+
+The container readers hand over batches in file order. Here each batch is decoded (in
+bulk where the type allows, else message by message with rosbags), mapped to canonical
+columns, and collected per stream; at the end every stream is put in log-time order
+(stable, so messages received at the same instant keep their recorded order) and its
+timestamps are checked. Irregular stamps are reported in ``Log.metadata["warnings"]``,
+never re-ordered or dropped.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..log import Event, Log, Segment, Stream
+from . import mapping as m
+from .columnar import PayloadError, Ragged, StringColumn, decode_columns
+from .errors import Damaged
+from .generic import flatten_messages
+from .mapping_spec import MappingSpec, StreamRule
+from .raw import Connection, RawBatch, RawLog
+
+#: The topic our writers use for what ROS messages cannot carry (stream names, units, events...).
+META_TOPIC = "/hrc_replay/log"
+
+
+@dataclass
+class _Piece:
+    log_time: np.ndarray
+    stamp: np.ndarray | None
+    values: np.ndarray
+
+
+@dataclass
+class _Acc:
+    """Everything collected for one output stream."""
+
+    topic: str
+    columns: tuple[str, ...]
+    units: tuple[str, ...]
+    frame: str
+    rule: StreamRule | None
+    pieces: list[_Piece] = field(default_factory=list)
+
+
+@dataclass
+class TopicInfo:
+    topic: str
+    msgtype: str
+    count: int = 0
+    streams: set[str] = field(default_factory=set)
+
+
+class Assembler:
+    """Collects decoded batches of one log; ``finish()`` gives the ``Log``."""
+
+    def __init__(self, raw: RawLog, mapping: MappingSpec | None = None) -> None:
+        self.raw = raw
+        self.spec = mapping or MappingSpec()
+        self.accs: dict[str, _Acc] = {}
+        self.topics: dict[str, TopicInfo] = {}
+        self.events: list[Event] = []
+        self.meta_payloads: list[dict] = []
+        self.warnings: list[str] = []  # the reader's own (raw.warnings) come first in the result
+        self._warned: set[str] = set()
+
+    def warn_once(self, key: str, text: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            self.warnings.append(text)
+
+    # -- decoding ---------------------------------------------------------------------
+    def add(self, batch: RawBatch) -> None:
+        conn = self.raw.connections[batch.conn]
+        info = self.topics.setdefault(conn.topic, TopicInfo(conn.topic, conn.msgtype))
+        info.count += len(batch)
+        if not len(batch):
+            return
+        if conn.topic == META_TOPIC:
+            self._add_meta(conn, batch)
+            return
+        rule = self.spec.rule_for_topic(conn.topic)
+        cols = self._decode(conn, batch, rule)
+        if cols is None:
+            return
+        name = rule.name if rule else conn.topic.lstrip("/") or conn.topic
+        if conn.msgtype in m.TF_TYPES:
+            self._add_tf(conn, batch, cols, rule, info)
+        elif conn.msgtype == m.JOINT_STATE and not (rule and rule.field):
+            self._add_joints(conn, batch, cols, rule, name, info)
+        else:
+            self._add_plain(conn, batch, cols, rule, name, info)
+
+    def _decode(self, conn: Connection, batch: RawBatch, rule: StreamRule | None) -> dict | None:
+        if conn.encoding not in ("cdr", "ros1", "json"):
+            self.warn_once(
+                f"enc:{conn.topic}",
+                f"{conn.topic}: messages of encoding {conn.encoding or 'none'!r} are counted, not decoded",
+            )
+            return None
+        if conn.encoding in ("cdr", "ros1") and conn.msgtype not in self.raw.typestore.fielddefs:
+            self.warn_once(
+                f"type:{conn.topic}",
+                f"{conn.topic}: no definition of message type {conn.msgtype} in the file or the "
+                "default typestores; its messages are counted, not decoded",
+            )
+            return None
+        try:
+            if conn.encoding == "json":
+                return flatten_messages([json.loads(batch.payload(i)) for i in range(len(batch))])
+            if conn.msgtype not in m.TF_TYPES:
+                want = m.wanted_paths(conn.msgtype, rule.field if rule else "")
+                try:
+                    return decode_columns(
+                        self.raw.typestore, conn.msgtype, conn.encoding, batch.buf, batch.starts, batch.sizes, want
+                    )
+                except Ragged:
+                    pass
+            deser = (
+                self.raw.typestore.deserialize_cdr
+                if conn.encoding == "cdr"
+                else self.raw.typestore.deserialize_ros1
+            )
+            msgs = [deser(batch.payload(i), conn.msgtype) for i in range(len(batch))]
+            return flatten_messages(msgs)
+        except PayloadError as exc:
+            raise Damaged(f"topic {conn.topic}", f"{exc} cannot be decoded as {conn.msgtype}") from None
+        except (ValueError, IndexError, KeyError, AssertionError, UnicodeDecodeError) as exc:
+            raise Damaged(f"topic {conn.topic}", f"cannot decode a {conn.msgtype} message: {exc}") from None
+
+    # -- mapping ----------------------------------------------------------------------
+    def _acc(self, name: str, topic: str, columns, units, frame: str, rule) -> _Acc | None:
+        acc = self.accs.get(name)
+        if acc is None:
+            acc = self.accs[name] = _Acc(topic, tuple(columns), tuple(units), frame, rule)
+        elif acc.columns != tuple(columns):
+            self.warn_once(
+                f"cols:{name}",
+                f"{topic}: messages with other fields than the first ({len(columns)} vs "
+                f"{len(acc.columns)} columns) were dropped from stream {name}",
+            )
+            return None
+        return acc
+
+    def _frame(self, cols: dict, topic: str, key: str = "header.frame_id") -> str:
+        col = cols.get(key)
+        if not isinstance(col, StringColumn) or not len(col):
+            return ""
+        if not col.is_constant():
+            self.warn_once(f"frame:{topic}:{key}", f"{topic}: frame changes within the log; the first is kept")
+        return col.item(0)
+
+    def _add_plain(self, conn, batch, cols, rule, name, info) -> None:
+        prefix, kind = m.DEFAULT_TYPES.get(conn.msgtype, ("", None))
+        if rule and rule.field:
+            prefix = rule.field.rstrip(".") + "."
+            kind = m.SUBTYPE_KINDS.get(self._type_at(conn.msgtype, rule.field))
+        if kind is not None and all(prefix + f in cols for f in kind.fields):
+            columns, units, values = kind.columns, kind.units, m.kind_values(cols, prefix, kind)
+        elif conn.msgtype == m.MULTI_ARRAY and not (rule and rule.field):
+            data = cols.get("data")
+            if not isinstance(data, np.ndarray):
+                return
+            labels = [k for k in cols if k.startswith("layout.dim[") and k.endswith("].label")]
+            names = [cols[k].item(0) for k in labels] if len(labels) == data.shape[1] else []
+            columns = tuple(names) if names and len(set(names)) == len(names) else tuple(
+                f"data[{i}]" for i in range(data.shape[1])
+            )
+            units, values = ("",) * len(columns), data.astype(np.float64)
+        else:
+            names, values = m.numeric_columns(cols, prefix if rule and rule.field else "")
+            if not names:
+                self._add_events(conn, batch, cols)
+                return
+            columns, units = tuple(names), ("",) * len(names)
+        if rule and rule.units:
+            units = rule.units
+        frame = rule.frame if rule and rule.frame is not None else self._frame(cols, conn.topic)
+        acc = self._acc(name, conn.topic, columns, units, frame, rule)
+        if acc is not None:
+            acc.pieces.append(_Piece(batch.log_time, m.stamp_ns(cols), values))
+            info.streams.add(name)
+
+    def _type_at(self, msgtype: str, path: str) -> str:
+        """The message type found at a dotted field path (for a mapping's ``field``)."""
+        typ = msgtype
+        for part in path.strip(".").split("."):
+            fields = dict(self.raw.typestore.fielddefs.get(typ, ([], []))[1])
+            kind, desc = fields.get(part, (None, None))
+            if kind != 2:  # not a nested message
+                return ""
+            typ = desc
+        return typ
+
+    def _add_joints(self, conn, batch, cols, rule, name, info) -> None:
+        n_joints = cols["position"].shape[1] if isinstance(cols.get("position"), np.ndarray) else 0
+        joint_names = []
+        for i in range(n_joints):
+            col = cols.get(f"name[{i}]")
+            if not isinstance(col, StringColumn) or not col.is_constant():
+                self.warn_once(f"joints:{conn.topic}", f"{conn.topic}: joint names change; batch dropped")
+                return
+            joint_names.append(col.item(0))
+        frame = rule.frame if rule and rule.frame is not None else self._frame(cols, conn.topic)
+        stamp = m.stamp_ns(cols)
+        for field_name, suffix, unit in (("position", "", "rad"), ("velocity", "/velocity", "rad/s"),
+                                         ("effort", "/effort", "N·m")):
+            values = cols.get(field_name)
+            if not isinstance(values, np.ndarray) or values.shape[1] == 0 or values.shape[1] != n_joints:
+                continue
+            acc = self._acc(name + suffix, conn.topic, joint_names, (unit,) * n_joints, frame, rule)
+            if acc is not None:
+                acc.pieces.append(_Piece(batch.log_time, stamp, values.astype(np.float64)))
+                info.streams.add(name + suffix)
+
+    def _add_tf(self, conn, batch, cols, rule, info) -> None:
+        # one stream per child frame, expressed in the parent frame the transform states
+        i = 0
+        while f"transforms[{i}].child_frame_id" in cols:
+            p = f"transforms[{i}]."
+            child = cols[p + "child_frame_id"]
+            parent = cols[p + "header.frame_id"]
+            values = m.kind_values(cols, p + "transform.", m.TRANSFORM)
+            stamp = m.stamp_ns(cols, p + "header.")
+            valid = cols.get(p + "_present")
+            for key in sorted(set(child.tolist())):
+                rows = np.array([c == key for c in child.tolist()])
+                if valid is not None:
+                    rows &= valid.astype(bool)
+                if not rows.any():
+                    continue
+                name = (rule.name + "/" if rule else "tf/") + key.lstrip("/")
+                frame = parent.item(int(np.flatnonzero(rows)[0]))
+                acc = self._acc(name, conn.topic, m.POSE_COLUMNS, m.POSE_UNITS, frame, rule)
+                if acc is not None:
+                    acc.pieces.append(_Piece(batch.log_time[rows], stamp[rows], values[rows]))
+                    info.streams.add(name)
+            i += 1
+
+    def _add_events(self, conn, batch, cols) -> None:
+        strings = {k: v for k, v in cols.items() if isinstance(v, StringColumn)}
+        for i in range(len(batch)):
+            data = {k: v.item(i) for k, v in strings.items() if not k.startswith("header.")}
+            self.events.append(Event(int(batch.log_time[i]), conn.topic, data))
+
+    def _add_meta(self, conn, batch) -> None:
+        cols = self._decode(conn, batch, None)
+        if cols and isinstance(cols.get("data"), StringColumn):
+            for text in cols["data"].tolist():
+                try:
+                    self.meta_payloads.append(json.loads(text))
+                except json.JSONDecodeError:
+                    self.warn_once("meta", f"{META_TOPIC}: a message is not valid JSON and was ignored")
+
+    # -- the result -------------------------------------------------------------------
+    def finish(self) -> Log:
+        meta: dict = {}
+        described: dict[str, dict] = {}
+        events = list(self.events)
+        segments: list[Segment] = []
+        for payload in self.meta_payloads:
+            meta.update(payload.get("metadata", {}))
+            described.update(payload.get("streams", {}))
+            events += [Event.from_json(e) for e in payload.get("events", [])]
+            segments += [Segment.from_json(s) for s in payload.get("segments", [])]
+        streams = []
+        for name in sorted(self.accs):
+            acc = self.accs.pop(name)
+            stream = self._stream(name, acc)
+            if stream is None:
+                continue
+            d = described.get(name)
+            if d is not None:
+                # our own writer said what ROS types cannot: the original names and units
+                stream = Stream(d.get("name", name), stream.t_ns, stream.values, tuple(d["columns"]),
+                                tuple(d["units"]), d.get("frame", stream.frame))
+            streams.append(stream)
+        # the container reader may have added warnings (salvage) while the batches were read
+        warnings = list(self.raw.warnings) + self.warnings
+        if warnings:
+            meta["warnings"] = list(meta.get("warnings", [])) + warnings
+        if not self.meta_payloads:
+            # a foreign file: say where the log came from. Our own files carry their metadata,
+            # the original source included, so that read(write(log)) == log.
+            meta.setdefault("source", self.raw.path)
+            if self.spec.source:
+                meta.setdefault("mapping", self.spec.source)
+        return Log.from_streams(streams, events, segments, meta)
+
+    def _stream(self, name: str, acc: _Acc) -> Stream | None:
+        log_time = np.concatenate([p.log_time for p in acc.pieces])
+        values = np.concatenate([p.values for p in acc.pieces])
+        use_header = self.spec.time_source(acc.rule) == "header" and all(p.stamp is not None for p in acc.pieces)
+        stamp = np.concatenate([p.stamp for p in acc.pieces]) if use_header else None
+        acc.pieces.clear()
+        if log_time.size > 1 and np.any(np.diff(log_time) < 0):
+            order = np.argsort(log_time, kind="stable")
+            log_time, values = log_time[order], values[order]
+            stamp = stamp[order] if stamp is not None else None
+            self.warn_once(f"order:{name}", f"{name}: messages were stored out of time order; ordered by log time")
+        t = stamp if stamp is not None else log_time
+        offset = self.spec.offset_ns(acc.rule)
+        if offset:
+            t = t + offset
+        if acc.rule and acc.rule.scale != 1.0:
+            values = values * acc.rule.scale
+        self._check_times(name, t, "header stamps" if stamp is not None else "log times")
+        return Stream(name, t, values, acc.columns, acc.units, acc.frame)
+
+    def _check_times(self, name: str, t: np.ndarray, what: str) -> None:
+        if t.size < 2:
+            return
+        dt = np.diff(t)
+        back = int(np.count_nonzero(dt < 0))
+        dup = int(np.count_nonzero(dt == 0))
+        if back:
+            i = int(np.flatnonzero(dt < 0)[0]) + 1
+            self.warnings.append(f"{name}: {back} {what} go backwards (first at sample {i}); kept as recorded")
+        if dup:
+            self.warnings.append(f"{name}: {dup} duplicate {what}")
+        pos = dt[dt > 0]
+        if pos.size >= 10:
+            med = float(np.median(pos))
+            gaps = np.flatnonzero(dt > 10 * med)
+            if gaps.size:
+                g = int(gaps[0])
+                self.warnings.append(
+                    f"{name}: {gaps.size} gaps longer than 10x the median period; the first, "
+                    f"{dt[g] / 1e9:.3f} s, after sample {g}"
+                )
+
+
+def assemble(raw: RawLog, mapping: MappingSpec | None = None, batches: Iterable[RawBatch] | None = None) -> Log:
+    """Decode and map every batch of ``raw`` into a ``Log``."""
+    asm = Assembler(raw, mapping)
+    for batch in raw.batches if batches is None else batches:
+        asm.add(batch)
+    return asm.finish()
+
+
+def topic_table(asm: Assembler) -> list[dict]:
+    """Per topic: type, message count and the streams it became (for ``replay inspect``)."""
+    return [
+        {"topic": t.topic, "type": t.msgtype, "count": t.count, "stream": sorted(t.streams)[0] if t.streams else None}
+        for t in sorted(asm.topics.values(), key=lambda t: t.topic)
+    ]
+

@@ -1,0 +1,367 @@
+"""MCAP container reader: records, chunks and message indexes, read without per-message objects.
+
+The data section is walked record by record with plain ``read`` calls (memory stays at
+one chunk). A chunk is decompressed (none / zstd / lz4 frame) and its CRC checked; the
+message index records that follow it give every message's offset inside the chunk, so a
+chunk's messages are located with numpy alone. Chunks without indexes, or holding
+channels not declared yet, are walked record by record. Schemas become typestore
+definitions (``ros2msg``, ``ros2idl``, ``ros1msg``); channels become connections.
+
+The summary section is used only for its statistics (``indexed_counts``) and, with
+``time_range``, for the chunk index; damage is reported with the byte offset of the
+record where it was found.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from .columnar import gather
+from .errors import Damaged, LogReadError
+from .raw import Connection, RawBatch, RawLog
+from .typestores import TypeCollector, ros2_name
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA, OP_DATA_END = 0x07, 0x08, 0x0B, 0x0C, 0x0F
+
+_ENCODINGS = {"cdr": "cdr", "ros1": "ros1", "json": "json"}
+_INDEX_ENTRY = np.dtype([("t", "<u8"), ("o", "<u8")])
+_LOOSE_BATCH = 65536  # messages outside chunks are handed on in batches of this size
+
+
+class _Buf:
+    """Little-endian field reader over one record's content; errors name the record."""
+
+    def __init__(self, data: bytes | memoryview, place: str) -> None:
+        self.d = data
+        self.i = 0
+        self.place = place
+
+    def need(self, n: int) -> None:
+        if self.i + n > len(self.d):
+            raise Damaged(self.place, "record content ends early")
+
+    def u16(self) -> int:
+        self.need(2)
+        (v,) = struct.unpack_from("<H", self.d, self.i)
+        self.i += 2
+        return v
+
+    def u32(self) -> int:
+        self.need(4)
+        (v,) = struct.unpack_from("<I", self.d, self.i)
+        self.i += 4
+        return v
+
+    def u64(self) -> int:
+        self.need(8)
+        (v,) = struct.unpack_from("<Q", self.d, self.i)
+        self.i += 8
+        return v
+
+    def raw(self, n: int) -> bytes:
+        self.need(n)
+        v = bytes(self.d[self.i : self.i + n])
+        self.i += n
+        return v
+
+    def string(self) -> str:
+        return self.raw(self.u32()).decode("utf-8", errors="replace")
+
+    def str_map(self) -> dict[str, str]:
+        end = self.u32() + self.i
+        out = {}
+        while self.i < end:
+            k = self.string()
+            out[k] = self.string()
+        return out
+
+
+def _decompress(compression: str, data: bytes, size: int, place: str) -> bytes:
+    try:
+        if compression == "":
+            out = data
+        elif compression == "zstd":
+            import zstandard
+
+            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        elif compression == "lz4":
+            import lz4.frame
+
+            out = lz4.frame.decompress(data)
+        else:
+            raise Damaged(place, f"unknown chunk compression {compression!r}")
+    except Damaged:
+        raise
+    except Exception as exc:  # the codecs raise their own error types
+        raise Damaged(place, f"chunk does not decompress ({compression}): {exc}") from None
+    if len(out) != size:
+        raise Damaged(place, f"chunk decompresses to {len(out)} bytes, its record says {size}")
+    return out
+
+
+class _McapFile:
+    def __init__(self, path: Path, salvage: bool, time_range: tuple[int, int] | None) -> None:
+        self.path = path
+        self.salvage = salvage
+        self.time_range = time_range
+        self.size = path.stat().st_size
+        self.f = open(path, "rb")  # noqa: SIM115 - closed when the batch generator ends
+        self.types = TypeCollector(ros1=False)
+        self.schemas: dict[int, tuple[str, str, str]] = {}
+        self.connections: dict[int, Connection] = {}
+        self.channel_schema: dict[int, int] = {}
+        self.warnings: list[str] = []
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.counts: dict[int, int] = {}
+        self.chunk_ranges: list[tuple[int, int, int]] = []  # (start_ns, end_ns, offset) from the index
+
+    # -- records ---------------------------------------------------------------------
+    def record_at(self, pos: int) -> tuple[int, int]:
+        self.f.seek(pos)
+        head = self.f.read(9)
+        if len(head) < 9:
+            raise Damaged(f"byte {pos}", "file ends inside a record header (truncated file?)")
+        op, length = struct.unpack("<BQ", head)
+        if op == 0:
+            raise Damaged(f"byte {pos}", "invalid record opcode 0x00 (corrupt data)")
+        if pos + 9 + length > self.size:
+            raise Damaged(
+                f"byte {pos}",
+                f"record of {length} bytes runs past the end of the file at byte {self.size} (truncated file?)",
+            )
+        return op, length
+
+    def content(self, length: int) -> bytes:
+        return self.f.read(length)
+
+    def schema(self, b: _Buf) -> None:
+        sid = b.u16()
+        name, encoding = b.string(), b.string()
+        data = b.raw(b.u32())
+        self.schemas[sid] = (name, encoding, data.decode("utf-8", errors="replace"))
+        if encoding in ("ros2msg", "ros1msg"):
+            self.types.add_msgdef(name, data.decode("utf-8", errors="replace"))
+        elif encoding == "ros2idl":
+            self.types.add_msgdef(name, data.decode("utf-8", errors="replace"), fmt="idl")
+
+    def channel(self, b: _Buf) -> None:
+        cid, sid = b.u16(), b.u16()
+        topic, msg_enc = b.string(), b.string()
+        name = self.schemas.get(sid, ("", "", ""))[0]
+        self.connections[cid] = Connection(cid, topic, ros2_name(name) if name else "", _ENCODINGS.get(msg_enc, ""))
+        self.channel_schema[cid] = sid
+
+    # -- summary ---------------------------------------------------------------------
+    def read_summary(self) -> None:
+        if self.size < len(MAGIC) * 2 + 29:
+            return
+        self.f.seek(self.size - len(MAGIC) - 29)
+        tail = self.f.read(29 + len(MAGIC))
+        if tail[-8:] != MAGIC or tail[0] != OP_FOOTER:
+            self.warnings.append("no footer at the end of the file (truncated?); read without the summary")
+            return
+        summary_start = struct.unpack_from("<Q", tail, 9)[0]
+        if summary_start == 0:
+            return
+        pos, end = summary_start, self.size - len(MAGIC) - 29
+        try:
+            while pos < end:
+                op, length = self.record_at(pos)
+                b = _Buf(self.content(length), f"summary record at byte {pos}")
+                if op == OP_SCHEMA:
+                    self.schema(b)
+                elif op == OP_CHANNEL:
+                    self.channel(b)
+                elif op == OP_STATISTICS:
+                    b.i = 8 + 2 + 4 + 4 + 4 + 4 + 8 + 8
+                    end_map = b.u32() + b.i
+                    while b.i < end_map:
+                        cid = b.u16()
+                        self.counts[cid] = b.u64()
+                elif op == OP_CHUNK_INDEX:
+                    start_t, end_t, offset = b.u64(), b.u64(), b.u64()
+                    self.chunk_ranges.append((start_t, end_t, offset))
+                pos += 9 + length
+        except Damaged as exc:
+            self.warnings.append(f"{exc.place}: {exc.problem}; the summary is ignored")
+            self.counts.clear()
+            self.chunk_ranges.clear()
+
+    # -- data section ----------------------------------------------------------------
+    def batches(self) -> Iterator[RawBatch]:
+        try:
+            yield from self._walk()
+        except Damaged as exc:
+            if not self.salvage:
+                raise LogReadError(self.path, exc.place, exc.problem) from None
+            self.warnings.append(f"{exc.place}: {exc.problem}; dropped everything from there on")
+        finally:
+            self.f.close()
+
+    def _walk(self) -> Iterator[RawBatch]:
+        pos = len(MAGIC)
+        held: tuple[int, bytes] | None = None  # a chunk (offset, record) waiting for its message indexes
+        indexes: list[bytes] = []
+        loose: dict[int, tuple[list, list]] = {}
+        skip = self._skipped_chunks()
+        while pos < self.size:
+            op, length = self.record_at(pos)
+            if op == OP_MESSAGE_INDEX:
+                if held is not None:
+                    indexes.append(self.content(length))
+                pos += 9 + length
+                continue
+            if held is not None:
+                yield from self._chunk(*held, indexes)
+                held, indexes = None, []
+            if op in (OP_DATA_END, OP_FOOTER):
+                break
+            if op == OP_CHUNK:
+                held = None if pos in skip else (pos, self.content(length))
+                pos += 9 + length
+                continue
+            body = self.content(length)
+            b = _Buf(body, f"record at byte {pos}")
+            if op == OP_SCHEMA:
+                self.schema(b)
+            elif op == OP_CHANNEL:
+                self.channel(b)
+            elif op == OP_METADATA:
+                name = b.string()
+                self.metadata[name] = b.str_map()
+            elif op == OP_MESSAGE:
+                cid, _seq, log_time = b.u16(), b.u32(), b.u64()
+                if cid not in self.connections:
+                    raise Damaged(f"record at byte {pos}", f"message on channel {cid}, which is not declared")
+                ts, ps = loose.setdefault(cid, ([], []))
+                ts.append(log_time)
+                ps.append(body[22:])
+                if len(ts) >= _LOOSE_BATCH:
+                    yield RawBatch.from_payloads(cid, np.array(ts, dtype=np.int64), ps)
+                    loose[cid] = ([], [])
+            pos += 9 + length
+        if held is not None:
+            yield from self._chunk(*held, indexes)
+        for cid, (ts, ps) in loose.items():
+            if ts:
+                yield RawBatch.from_payloads(cid, np.array(ts, dtype=np.int64), ps)
+
+    def _skipped_chunks(self) -> set[int]:
+        if self.time_range is None or not self.chunk_ranges:
+            return set()
+        t0, t1 = self.time_range
+        return {off for start, end, off in self.chunk_ranges if end < t0 or start >= t1}
+
+    def _chunk(self, pos: int, body: bytes, indexes: list[bytes]) -> Iterator[RawBatch]:
+        place = f"chunk at byte {pos}"
+        b = _Buf(body, place)
+        b.u64(), b.u64()
+        size, crc = b.u64(), b.u32()
+        compression = b.string()
+        n = b.u64()
+        b.need(n)
+        data = _decompress(compression, bytes(b.d[b.i : b.i + n]), size, place)
+        if crc and zlib.crc32(data) != crc:
+            raise Damaged(place, "CRC of the decompressed chunk does not match (corrupt chunk)")
+        buf = np.frombuffer(data, dtype=np.uint8)
+        located = self._from_indexes(indexes, buf, place)
+        if located is None:
+            located = self._scan_chunk(data, place)
+        for cid, offsets in located:
+            yield self._batch(cid, buf, offsets, place)
+
+    def _from_indexes(self, indexes: list[bytes], buf: np.ndarray, place: str):
+        """Message offsets per channel from the chunk's message index records, or None."""
+        if not indexes:
+            return None
+        out = []
+        for rec in indexes:
+            if len(rec) < 6:
+                return None
+            cid, nbytes = struct.unpack_from("<HI", rec, 0)
+            if cid not in self.connections or nbytes != len(rec) - 6 or nbytes % 16:
+                return None  # channel declared inside the chunk, or an odd index: walk instead
+            entries = np.frombuffer(rec, dtype=_INDEX_ENTRY, offset=6)
+            offsets = np.sort(entries["o"].astype(np.int64))  # recorded order, not index order
+            if offsets.size and (offsets[-1] + 31 > buf.size or np.any(buf[offsets] != OP_MESSAGE)):
+                return None
+            out.append((cid, offsets))
+        return out
+
+    def _scan_chunk(self, data: bytes, place: str) -> list[tuple[int, np.ndarray]]:
+        """Walk a chunk's records one by one (no usable message index)."""
+        found: dict[int, list[int]] = {}
+        pos, end = 0, len(data)
+        unpack = struct.unpack_from
+        while pos < end:
+            if pos + 9 > end:
+                raise Damaged(f"{place}, byte {pos} of its records", "record header cut off")
+            op, length = unpack("<BQ", data, pos)
+            if pos + 9 + length > end:
+                raise Damaged(f"{place}, byte {pos} of its records", "record runs past the end of the chunk")
+            if op == OP_MESSAGE:
+                (cid,) = unpack("<H", data, pos + 9)
+                lst = found.get(cid)
+                if lst is None:
+                    if cid not in self.connections:
+                        raise Damaged(f"{place}, byte {pos} of its records", f"message on undeclared channel {cid}")
+                    lst = found[cid] = []
+                lst.append(pos)
+            elif op == OP_SCHEMA:
+                self.schema(_Buf(memoryview(data)[pos + 9 : pos + 9 + length], place))
+            elif op == OP_CHANNEL:
+                self.channel(_Buf(memoryview(data)[pos + 9 : pos + 9 + length], place))
+            pos += 9 + length
+        return [(cid, np.asarray(offs, dtype=np.int64)) for cid, offs in found.items()]
+
+    def _batch(self, cid: int, buf: np.ndarray, offsets: np.ndarray, place: str) -> RawBatch:
+        # message record: opcode u8, length u64, channel u16, sequence u32, log_time u64, publish u64, data
+        head = gather(buf, offsets + 1, 22)
+        lengths = head[:, 0:8].copy().view("<u8").reshape(-1).astype(np.int64)
+        log_time = head[:, 14:22].copy().view("<u8").reshape(-1).astype(np.int64)
+        if np.any(lengths < 22) or np.any(offsets + 9 + lengths > buf.size):
+            raise Damaged(place, f"a message record of channel {cid} is too short or runs past the chunk")
+        return RawBatch(cid, log_time, buf, offsets + 31, lengths - 22)
+
+
+def read_mcap(path: str | Path, salvage: bool = False, time_range: tuple[int, int] | None = None) -> RawLog:
+    """Open an MCAP file. ``time_range`` (ns, [start, end)) skips chunks entirely outside it."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            magic = f.read(len(MAGIC))
+    except OSError as exc:
+        raise LogReadError(p, "", exc.strerror or str(exc)) from None
+    if len(magic) == 0:
+        raise LogReadError(p, "byte 0", "the file is empty")
+    if magic != MAGIC:
+        raise LogReadError(p, "byte 0", "not an MCAP file (wrong magic bytes)")
+    mf = _McapFile(p, salvage, time_range)
+    mf.read_summary()
+    batches = mf.batches()
+    # schemas and channels may be declared anywhere before their messages; the typestore is
+    # completed lazily, when the first batch needs it, via this small wrapper.
+    raw = RawLog(str(p), "mcap", mf.connections, mf.types.store, iter(()), mf.warnings, {}, mf.counts)
+
+    def run() -> Iterator[RawBatch]:
+        known: set[str] = set()
+        for batch in batches:
+            msgtypes = {c.msgtype for c in mf.connections.values() if c.msgtype}
+            if msgtypes - known:
+                mf.types.ros1 = any(c.encoding == "ros1" for c in mf.connections.values())
+                raw.typestore = mf.types.finish(msgtypes)
+                known = msgtypes
+            yield batch
+        raw.metadata.update(mf.metadata)
+        raw.warnings[:] = list(dict.fromkeys(mf.warnings + mf.types.warnings))
+
+    raw.batches = run()
+    return raw
+

@@ -1,0 +1,81 @@
+"""Message definitions: from the file first, then rosbags' bundled typestores.
+
+A file's own definitions (MCAP schemas, ROS1 connection records, ROS2
+``message_definitions``) are registered into an empty store; any type they mention but do
+not define, and any type with no definition at all, is then taken from rosbags' store for
+the file's ROS generation. A type found nowhere is left out; the assembler then says
+which type is missing.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.base import TypesysError
+from rosbags.typesys.store import Typestore
+
+_NAME, _ARRAY, _SEQUENCE = 2, 3, 4
+
+
+@lru_cache(maxsize=2)
+def _base(ros1: bool) -> Typestore:
+    return get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+
+
+def ros2_name(msgtype: str) -> str:
+    """``pkg/Type`` (ROS1 style) -> ``pkg/msg/Type`` (rosbags' form); others unchanged."""
+    parts = msgtype.split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else msgtype
+
+
+class TypeCollector:
+    """Builds one file's typestore; ``warnings`` says which definitions could not be used."""
+
+    def __init__(self, ros1: bool) -> None:
+        self.store = get_typestore(Stores.EMPTY)
+        self.ros1 = ros1
+        self.warnings: list[str] = []
+
+    def add_msgdef(self, msgtype: str, text: str, fmt: str = "msg") -> None:
+        """Register a definition given as ``.msg`` text (with ``MSG:`` sections) or IDL."""
+        name = ros2_name(msgtype)
+        if name in self.store.fielddefs or not text.strip():
+            return
+        try:
+            types = get_types_from_idl(text) if fmt == "idl" else get_types_from_msg(text, name)
+        except Exception as exc:  # rosbags raises several parser error types
+            self.warnings.append(f"the definition of {msgtype} in the file cannot be parsed: {exc}")
+            return
+        new = {k: v for k, v in types.items() if k not in self.store.fielddefs}
+        try:
+            self.store.register(new)
+        except TypesysError as exc:
+            self.warnings.append(f"the definition of {msgtype} in the file conflicts: {exc}")
+
+    def finish(self, needed: set[str]) -> Typestore:
+        """Fill in, from rosbags' store, every needed type and dependency the file lacks."""
+        base = _base(self.ros1)
+        missing: dict = {}
+        todo = [ros2_name(t) for t in needed]
+        for name in list(self.store.fielddefs):
+            todo += _refs(self.store.fielddefs[name])
+        while todo:
+            name = todo.pop()
+            if name in self.store.fielddefs or name in missing or name not in base.fielddefs:
+                continue
+            missing[name] = base.fielddefs[name]
+            todo += _refs(base.fielddefs[name])
+        if missing:
+            self.store.register(missing)
+        return self.store
+
+
+def _refs(fielddef: tuple) -> list[str]:
+    out = []
+    for _, (kind, desc) in fielddef[1]:
+        if kind == _NAME:
+            out.append(desc)
+        elif kind in (_ARRAY, _SEQUENCE) and desc[0][0] == _NAME:
+            out.append(desc[0][1])
+    return out
