@@ -45,8 +45,6 @@ _PRIMITIVES: dict[str, np.dtype] = {
 #: CDR encapsulation headers we decode: plain CDR, little endian (ROS2's default)
 _CDR_LE = (0x00, 0x01)
 
-_GATHER_BYTES = 1 << 23  # bound on one gather's index array, to keep memory flat
-
 
 class Ragged(Exception):
     """The batch has no common layout (or uses a feature the bulk path does not cover)."""
@@ -96,16 +94,17 @@ Columns = dict[str, "np.ndarray | StringColumn"]
 
 
 def gather(buf: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:
-    """Bytes ``buf[o : o + width]`` for every offset, as an (N, width) uint8 array."""
+    """Bytes ``buf[o : o + width]`` for every offset, as an (N, width) uint8 array.
+
+    Indexing rows of a sliding-window view copies each row as one block, several times
+    faster than an (N, width) index array, and needs no index memory.
+    """
     n = offsets.shape[0]
-    out = np.empty((n, width), dtype=np.uint8)
     if n == 0 or width == 0:
-        return out
-    step = max(1, _GATHER_BYTES // width)
-    ramp = np.arange(width, dtype=np.int64)
-    for i in range(0, n, step):
-        out[i : i + step] = buf[offsets[i : i + step, None] + ramp]
-    return out
+        return np.empty((n, width), dtype=np.uint8)
+    if width > buf.shape[0]:
+        raise PayloadError(0, f"needs {width} bytes, the buffer holds {buf.shape[0]}")
+    return np.lib.stride_tricks.sliding_window_view(buf, width)[offsets]
 
 
 @dataclass

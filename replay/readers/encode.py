@@ -145,10 +145,15 @@ def meta_json(log: Log) -> str:
     )
 
 
+def meta_topic(log: Log, typestore: Typestore, fmt: str, start_ns: int | None = None) -> Topic:
+    """The one message on ``/hrc_replay/log``, stamped at the log's start time."""
+    msg = typestore.types[STRING](meta_json(log))
+    t0 = max((log.start_ns if start_ns is None else start_ns) or 0, 0)
+    return Topic(META_TOPIC, STRING, np.array([t0], dtype=np.int64), [bytes(_serialiser(typestore, fmt)(msg, STRING))])
+
+
 def encode_log(log: Log, typestore: Typestore, fmt: str) -> Iterator[Topic]:
-    """Every stream of ``log`` as a topic, then the metadata topic (at the log's start time)."""
+    """Every stream of ``log`` as a topic, then the metadata topic."""
     for stream in log.streams.values():
         yield encode_stream(stream, typestore, fmt)
-    msg = typestore.types[STRING](meta_json(log))
-    t0 = max(log.start_ns or 0, 0)
-    yield Topic(META_TOPIC, STRING, np.array([t0], dtype=np.int64), [bytes(_serialiser(typestore, fmt)(msg, STRING))])
+    yield meta_topic(log, typestore, fmt)

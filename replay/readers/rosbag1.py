@@ -28,7 +28,7 @@ from typing import BinaryIO
 
 import lz4.frame
 import numpy as np
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import TypesysError
 from rosbags.typesys.store import Typestore
 
@@ -46,6 +46,9 @@ OP_CHUNK_INFO = 0x06
 OP_CONNECTION = 0x07
 
 UNSORTED_WARNING = "chunks are not in time order; messages are ordered by log time"
+
+#: a record header's fields: name -> (start, end) of the value in the header's buffer
+Fields = dict[bytes, tuple[int, int]]
 
 _U32 = struct.Struct("<I")
 _NS = 1_000_000_000
@@ -83,9 +86,9 @@ def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
-def _fields(buf: bytes, start: int, end: int) -> dict[bytes, tuple[int, int]]:
+def _fields(buf: bytes, start: int, end: int) -> Fields:
     """Header fields in ``buf[start:end]`` as name -> (value start, value end)."""
-    out: dict[bytes, tuple[int, int]] = {}
+    out: Fields = {}
     p = start
     while p < end:
         if p + 4 > end:
@@ -103,7 +106,7 @@ def _fields(buf: bytes, start: int, end: int) -> dict[bytes, tuple[int, int]]:
     return out
 
 
-def _value(buf: bytes, fields: dict[bytes, tuple[int, int]], name: bytes, size: int | None = None) -> bytes:
+def _value(buf: bytes, fields: Fields, name: bytes, size: int | None = None) -> bytes:
     """A field's value; ``ValueError`` when it is missing or (with ``size``) not that long."""
     span = fields.get(name)
     if span is None:
@@ -114,7 +117,7 @@ def _value(buf: bytes, fields: dict[bytes, tuple[int, int]], name: bytes, size: 
     return value
 
 
-def _u32(buf: bytes, fields: dict[bytes, tuple[int, int]], name: bytes) -> int:
+def _u32(buf: bytes, fields: Fields, name: bytes) -> int:
     return _U32.unpack(_value(buf, fields, name, 4))[0]
 
 
@@ -147,7 +150,8 @@ def _inflate(compression: str, data: bytes, size: int) -> tuple[bytes, str | Non
                 out.append(part)
                 got += len(part)
                 if got > size:
-                    return b"".join(out)[:size], f"the chunk decompresses to more than the {size} bytes its header says"
+                    problem = f"the chunk decompresses to more than the {size} bytes its header says"
+                    return b"".join(out)[:size], problem
                 if dec.eof or dec.needs_input:
                     break
             if dec.eof:
@@ -160,6 +164,38 @@ def _inflate(compression: str, data: bytes, size: int) -> tuple[bytes, str | Non
     if got != size:
         return raw, f"the chunk decompresses to {got} bytes but its header says {size}"
     return raw, None
+
+
+def _layout(
+    data: bytes, pos: int, c_at: int, t_at: int
+) -> tuple[struct.Struct, tuple[int, int, int], tuple[bytes, bytes, bytes], int]:
+    """How to read message records laid out like the one at ``pos`` with one unpack.
+
+    ``c_at`` and ``t_at`` are where its conn and time values sit, from the record's start.
+    Everything else in the record up to the data (header length, field lengths and names,
+    the op byte) is fixed: the struct returns those spans as bytes, to compare with this
+    record's, then conn, and the data length last; the time is skipped. Returns the
+    struct, the indices of the (up to three, padded by repeating) fixed spans in its
+    result, their expected bytes and the index of conn.
+    """
+    end = _U32.unpack_from(data, pos)[0] + 4  # where the header ends and the data length starts
+    codes: list[str] = []
+    spans: list[tuple[int, bytes]] = []  # (index in the unpacked tuple, expected bytes)
+    ic = items = at = 0
+    for off, size, code in sorted([(c_at, 4, "I"), (t_at, 8, "8x")]) + [(end, 4, "I")]:
+        if off > at:
+            spans.append((items, data[pos + at : pos + off]))
+            codes.append(f"{off - at}s")
+            items += 1
+        if off == c_at:
+            ic = items
+        codes.append(code)
+        items += code == "I"  # "8x" yields nothing
+        at = off + size
+    fmt = "<" + "".join(codes)
+    spans += [spans[0]] * (3 - len(spans))
+    (i0, f0), (i1, f1), (i2, f2) = spans
+    return struct.Struct(fmt), (i0, i1, i2), (f0, f1, f2), ic
 
 
 class _Bag:
@@ -223,12 +259,11 @@ class _Bag:
 
     def _read_bag_header(self, f: BinaryIO) -> None:
         pos = len(MAGIC)
-        header, fields, data_pos, dlen = self._record(f, pos)
+        op, header, fields, data_pos, dlen = self._record(f, pos)
         place = f"byte {pos}"
+        if op != OP_BAG_HEADER:
+            raise Damaged(place, f"the first record is not a bag header (op 0x{op:02x})")
         try:
-            op = _value(header, fields, b"op", 1)[0]
-            if op != OP_BAG_HEADER:
-                raise Damaged(place, f"the first record is not a bag header (op 0x{op:02x})")
             (self.index_pos,) = struct.unpack("<Q", _value(header, fields, b"index_pos", 8))
         except ValueError as e:
             raise Damaged(place, f"bad bag header: {e}") from None
@@ -245,8 +280,7 @@ class _Bag:
         pos = self.index_pos
         try:
             while pos < self.size:
-                header, fields, data_pos, dlen = self._record(f, pos)
-                op = _value(header, fields, b"op", 1)[0]
+                op, header, fields, data_pos, dlen = self._record(f, pos)
                 if op not in (OP_CONNECTION, OP_CHUNK_INFO):
                     return
                 f.seek(data_pos)
@@ -265,7 +299,7 @@ class _Bag:
         self.index_read = True
 
     @staticmethod
-    def _chunk_info_counts(header: bytes, fields: dict[bytes, tuple[int, int]], data: bytes) -> list[tuple[int, int]]:
+    def _chunk_info_counts(header: bytes, fields: Fields, data: bytes) -> list[tuple[int, int]]:
         count = _u32(header, fields, b"count")
         if len(data) != 8 * count:
             raise ValueError(f"chunk info lists {count} connections in {len(data)} bytes")
@@ -273,8 +307,8 @@ class _Bag:
 
     # ---- records in the file --------------------------------------------------------
 
-    def _record(self, f: BinaryIO, pos: int) -> tuple[bytes, dict[bytes, tuple[int, int]], int, int]:
-        """The header of the record at ``pos``: (header bytes, its fields, data position, data length)."""
+    def _record(self, f: BinaryIO, pos: int) -> tuple[int, bytes, Fields, int, int]:
+        """The record at ``pos``: (op, header bytes, its fields, data position, data length)."""
         place = f"byte {pos}"
         left = self.size - pos
         f.seek(pos)
@@ -282,7 +316,8 @@ class _Bag:
             raise Damaged(place, "record truncated: the file ends inside its header length")
         (hlen,) = _U32.unpack(f.read(4))
         if hlen + 8 > left:
-            raise Damaged(place, f"record truncated: a {hlen}-byte header does not fit in the {left} bytes left")
+            problem = f"record truncated: a {hlen}-byte header does not fit in the {left} bytes left"
+            raise Damaged(place, problem)
         header = f.read(hlen)
         (dlen,) = _U32.unpack(f.read(4))
         data_pos = pos + 8 + hlen
@@ -290,14 +325,17 @@ class _Bag:
             fields = _fields(header, 0, hlen)
         except ValueError as e:
             raise Damaged(place, f"bad record header: {e}") from None
-        if b"op" not in fields:
-            raise Damaged(place, "bad record header: it has no 'op' field")
-        if dlen > self.size - data_pos and _value(header, fields, b"op", 1)[0] != OP_CHUNK:
+        try:
+            op = _value(header, fields, b"op", 1)[0]
+        except ValueError as e:
+            raise Damaged(place, f"bad record header: {e}") from None
+        if dlen > self.size - data_pos and op != OP_CHUNK:
             # a cut chunk may still be salvaged in part; other records are dropped whole
-            raise Damaged(place, f"record truncated: {dlen} data bytes, {self.size - data_pos} left in the file")
-        return header, fields, data_pos, dlen
+            left = self.size - data_pos
+            raise Damaged(place, f"record truncated: it has {dlen} data bytes, the file {left} left")
+        return op, header, fields, data_pos, dlen
 
-    def _connection(self, header: bytes, fields: dict[bytes, tuple[int, int]], data: bytes, place: str) -> None:
+    def _connection(self, header: bytes, fields: Fields, data: bytes, place: str) -> None:
         """Register a connection record (once per id) and its message definition."""
         try:
             conn = _u32(header, fields, b"conn")
@@ -362,9 +400,7 @@ class _Bag:
         pos = self.first_record
         try:
             while pos < self.size:
-                header, fields, data_pos, dlen = self._record(f, pos)
-                op = fields[b"op"]
-                op = header[op[0]] if op[1] - op[0] == 1 else -1
+                op, header, fields, data_pos, dlen = self._record(f, pos)
                 if op == OP_MSG_DATA:
                     self._loose_message(header, fields, f.read(dlen), f"byte {pos}")
                     if self.loose_bytes >= _LOOSE_FLUSH_BYTES:
@@ -401,7 +437,7 @@ class _Bag:
             self.unknown_ops.add((where, op))
             self.log.warnings.append(f"{place}: skipped a record with unknown op 0x{op:02x}{where}")
 
-    def _loose_message(self, header: bytes, fields: dict[bytes, tuple[int, int]], data: bytes, place: str) -> None:
+    def _loose_message(self, header: bytes, fields: Fields, data: bytes, place: str) -> None:
         try:
             conn = _u32(header, fields, b"conn")
             secs, nsecs = struct.unpack("<II", _value(header, fields, b"time", 8))
@@ -420,7 +456,7 @@ class _Bag:
             yield RawBatch.from_payloads(conn, np.array(times, dtype=np.int64), payloads)
 
     def _chunk(
-        self, f: BinaryIO, header: bytes, fields: dict[bytes, tuple[int, int]], pos: int, data_pos: int, dlen: int
+        self, f: BinaryIO, header: bytes, fields: Fields, pos: int, data_pos: int, dlen: int
     ) -> Iterator[RawBatch]:
         place = f"chunk at byte {pos}"
         try:
@@ -462,59 +498,55 @@ class _Bag:
     def _split(self, data: bytes, place: str) -> tuple[list[RawBatch], Damaged | None]:
         """The messages of a decompressed chunk as one batch per connection, and any damage.
 
-        This loop is the reader's hot path, so it does as little per record as it can: a
-        message header laid out like the previous one is checked by comparing its fixed
-        bytes (field lengths and names) in place, and only the positions of the connection
-        id, time and payload are noted; times are then read for the whole chunk at once.
+        This loop is the reader's hot path, so it does as little per record as it can. Once
+        one message header has been parsed, the next ones usually have the same layout: one
+        ``unpack_from`` then gives its fixed bytes (lengths and field names, compared with
+        the learnt ones), the connection id and the data length. Times are read for the whole
+        chunk at once afterwards, from the offsets noted here. Anything else (connection
+        records, other layouts, damage) takes the slow path, which parses field by field.
         """
         n = len(data)
         unpack = _U32.unpack_from
         known = self.log.connections
-        conns: list[int] = []
-        tpos: list[int] = []
-        starts: list[int] = []
-        sizes: list[int] = []
-        # cached layout of a 38-byte message header: three fixed spans (offset, bytes), where
-        # the conn and time values sit; an empty span compares true
-        s0 = s1 = s2 = 0
-        f0 = f1 = f2 = b"\xff"  # matches nothing until a layout is learnt
-        c_at = t_at = 0
+        found: list[int] = []  # (conn, time offset, payload start, payload size) per message
+        note = found.extend
+        others = 0  # records that are not messages, to number records in messages
+        # the learnt layout (see _layout); until there is one, pos + fixed <= n never holds
+        fixed = n + 1
+        layout = _U32.unpack_from
+        i0 = i1 = i2 = ic = t_at = 0
+        f0 = f1 = f2 = b""
         pos = 0
-        rec = 0
         damage: Damaged | None = None
         while pos < n:
-            rec += 1
+            if pos + fixed <= n:
+                r = layout(data, pos)
+                if r[i0] == f0 and r[i1] == f1 and r[i2] == f2:
+                    conn = r[ic]
+                    dlen = r[-1]
+                    ds = pos + fixed
+                    if ds + dlen <= n and conn in known:
+                        note((conn, pos + t_at, ds, dlen))
+                        pos = ds + dlen
+                        continue
+                    # damage: the slow path below says what it is
+            rec = len(found) // 4 + others + 1
+            where = f"{place}, record {rec}"
             if pos + 4 > n:
-                damage = Damaged(f"{place}, record {rec}", "record truncated inside its header length")
+                damage = Damaged(where, "record truncated inside its header length")
                 break
             (hlen,) = unpack(data, pos)
             hs = pos + 4
             he = hs + hlen
             if he + 4 > n:
-                damage = Damaged(f"{place}, record {rec}", "record truncated inside its header")
+                damage = Damaged(where, "record truncated inside its header")
                 break
             (dlen,) = unpack(data, he)
             ds = he + 4
             de = ds + dlen
             if de > n:
-                damage = Damaged(f"{place}, record {rec}", "record truncated inside its data")
+                damage = Damaged(where, "record truncated inside its data")
                 break
-            if (
-                hlen == _MSG_HEADER_LEN
-                and data.startswith(f0, hs + s0)
-                and data.startswith(f1, hs + s1)
-                and data.startswith(f2, hs + s2)
-            ):
-                (conn,) = unpack(data, hs + c_at)
-                if conn not in known:
-                    damage = self._undefined(conn, place, rec)
-                    break
-                conns.append(conn)
-                tpos.append(hs + t_at)
-                starts.append(ds)
-                sizes.append(dlen)
-                pos = de
-                continue
             try:
                 fields = _fields(data, hs, he)
                 op = _value(data, fields, b"op", 1)[0]
@@ -524,46 +556,42 @@ class _Bag:
                     if t1 - t0 != 8:
                         raise ValueError("the 'time' field is missing or not 8 bytes")
                 elif op == OP_CONNECTION:
-                    self._connection(bytes(data[hs:he]), _fields(data[hs:he], 0, hlen), data[ds:de], "")
+                    header = data[hs:he]
+                    self._connection(header, _fields(header, 0, hlen), data[ds:de], where)
             except ValueError as e:
-                damage = Damaged(f"{place}, record {rec}", f"bad record header: {e}")
+                damage = Damaged(where, f"bad record header: {e}")
                 break
             except Damaged as d:
-                damage = Damaged(f"{place}, record {rec}", d.problem)
+                damage = d
                 break
             if op == OP_MSG_DATA:
                 if conn not in known:
-                    damage = self._undefined(conn, place, rec)
+                    damage = Damaged(where, f"message for connection {conn}, which is not defined before it")
                     break
-                conns.append(conn)
-                tpos.append(t0)
-                starts.append(ds)
-                sizes.append(dlen)
+                note((conn, t0, ds, dlen))
                 if hlen == _MSG_HEADER_LEN and len(fields) == 3:
-                    # learn this layout: the fixed bytes are all but the conn and time values
-                    c_at = fields[b"conn"][0] - hs
-                    t_at = t0 - hs
-                    gaps = sorted([(c_at, c_at + 4), (t_at, t_at + 8)])
-                    spans = [(0, gaps[0][0]), (gaps[0][1], gaps[1][0]), (gaps[1][1], hlen)]
-                    (s0, e0), (s1, e1), (s2, e2) = spans
-                    f0, f1, f2 = data[hs + s0 : hs + e0], data[hs + s1 : hs + e1], data[hs + s2 : hs + e2]
-            elif op != OP_CONNECTION:
-                self._unknown_op(op, f"{place}, record {rec}", " inside a chunk")
+                    t_at = t0 - pos
+                    unpacker, (i0, i1, i2), (f0, f1, f2), ic = _layout(
+                        data, pos, fields[b"conn"][0] - pos, t_at
+                    )
+                    layout = unpacker.unpack_from
+                    fixed = 8 + hlen
+            else:
+                others += 1
+                if op != OP_CONNECTION:
+                    self._unknown_op(op, where, " inside a chunk")
             pos = de
-        return self._group(data, conns, tpos, starts, sizes), damage
-
-    def _undefined(self, conn: int, place: str, rec: int) -> Damaged:
-        return Damaged(f"{place}, record {rec}", f"message for connection {conn}, which is not defined before it")
+        return self._group(data, found), damage
 
     @staticmethod
-    def _group(data: bytes, conns: list[int], tpos: list[int], starts: list[int], sizes: list[int]) -> list[RawBatch]:
-        if not conns:
+    def _group(data: bytes, found: list[int]) -> list[RawBatch]:
+        """Batches from ``_split``'s flat list of (conn, time offset, start, size) per message."""
+        if not found:
             return []
         buf = np.frombuffer(data, dtype=np.uint8)
-        c = np.array(conns, dtype=np.int64)
-        st = np.array(starts, dtype=np.int64)
-        sz = np.array(sizes, dtype=np.int64)
-        stamp = gather(buf, np.array(tpos, dtype=np.int64), 8).view("<u4")
+        table = np.array(found, dtype=np.int64).reshape(-1, 4)
+        c, st, sz = table[:, 0], table[:, 2].copy(), table[:, 3].copy()
+        stamp = gather(buf, table[:, 1], 8).view("<u4")
         times = stamp[:, 0].astype(np.int64) * _NS + stamp[:, 1].astype(np.int64)
         if (c == c[0]).all():
             return [RawBatch(int(c[0]), times, buf, st, sz)]

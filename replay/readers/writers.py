@@ -13,14 +13,14 @@ import heapq
 import os
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from contextlib import contextmanager
 from pathlib import Path
 
 from rosbags.typesys import Stores, get_typestore
 
-from ..log import Log
-from .encode import Topic, encode_log
+from ..log import Log, Stream
+from .encode import Topic, encode_log, encode_stream, meta_topic
 
 FORMATS = ("mcap", "ros1", "ros2", "parquet")
 
@@ -48,26 +48,74 @@ def _in_time_order(topics: list[Topic]):
     return heapq.merge(*(one(i, t) for i, t in enumerate(topics)), key=lambda x: (x[0], x[1]))
 
 
+class McapWriter:
+    """Write a log to MCAP piece by piece (a long log, window by window), atomically.
+
+    ``write`` takes the streams of one time window; windows must come in time order, and
+    each stream's topic is declared when first seen. The log's events, segments and
+    metadata are given up front and written, with the streams' descriptions, on close.
+    """
+
+    def __init__(self, path: str | Path, events=(), segments=(), metadata=None) -> None:
+        from mcap.writer import Writer
+
+        self.typestore = get_typestore(Stores.ROS2_HUMBLE)
+        self._header = Log({}, tuple(events), tuple(segments), dict(metadata or {}))
+        self._atomic = _atomic(Path(path))
+        self._tmp = self._atomic.__enter__()
+        self._file = open(self._tmp, "wb")  # noqa: SIM115 - closed in close()
+        self._w = Writer(self._file)
+        self._w.start(profile="ros2", library="hrc-replay")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._streams: dict[str, Stream] = {}  # the first piece of each, for its description
+        self._start: int | None = None
+
+    def _channel(self, topic: str, msgtype: str) -> int:
+        if topic not in self._channels:
+            if msgtype not in self._schemas:
+                text, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
+                self._schemas[msgtype] = self._w.register_schema(msgtype, "ros2msg", text.encode())
+            self._channels[topic] = self._w.register_channel(topic, "cdr", self._schemas[msgtype])
+        return self._channels[topic]
+
+    def write(self, streams: Iterable[Stream]) -> None:
+        streams = list(streams)
+        for s in streams:
+            self._streams.setdefault(s.name, s)
+            if len(s):
+                t0 = int(s.t_ns[0])
+                self._start = t0 if self._start is None else min(self._start, t0)
+        topics = [encode_stream(s, self.typestore, "cdr") for s in streams]
+        channels = [self._channel(t.topic, t.msgtype) for t in topics]
+        add = self._w.add_message
+        for ts, i, payload in _in_time_order(topics):
+            add(channels[i], log_time=ts, data=payload, publish_time=ts)
+
+    def close(self) -> None:
+        whole = self._header.replace(streams={k: s.between(0, 0) for k, s in self._streams.items()})
+        meta = meta_topic(whole, self.typestore, "cdr", start_ns=self._start)
+        ch = self._channel(meta.topic, meta.msgtype)
+        self._w.add_message(ch, log_time=int(meta.t_ns[0]), data=meta.payloads[0], publish_time=int(meta.t_ns[0]))
+        self._w.finish()
+        self._file.close()
+        self._atomic.__exit__(None, None, None)
+
+    def __enter__(self) -> McapWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:  # drop the temporary file; the target stays as it was
+            self._file.close()
+            self._atomic.__exit__(exc_type, exc, tb)
+
+
 def write_mcap(log: Log, path: str | Path) -> None:
     """MCAP, ROS2 profile: ``ros2msg`` schemas, CDR messages, zstd chunks, full summary."""
-    from mcap.writer import Writer
-
-    typestore = get_typestore(Stores.ROS2_HUMBLE)
-    topics = list(encode_log(log, typestore, "cdr"))
-    target = Path(path)
-    with _atomic(target) as tmp, open(tmp, "wb") as f:
-        w = Writer(f)
-        w.start(profile="ros2", library="hrc-replay")
-        schema_ids: dict[str, int] = {}
-        channels = []
-        for t in topics:
-            if t.msgtype not in schema_ids:
-                text, _ = typestore.generate_msgdef(t.msgtype, ros_version=2)
-                schema_ids[t.msgtype] = w.register_schema(t.msgtype, "ros2msg", text.encode())
-            channels.append(w.register_channel(t.topic, "cdr", schema_ids[t.msgtype]))
-        for ts, i, payload in _in_time_order(topics):
-            w.add_message(channels[i], log_time=ts, data=payload, publish_time=ts)
-        w.finish()
+    with McapWriter(path, log.events, log.segments, log.metadata) as w:
+        w.write(log.streams.values())
 
 
 def write_ros1(log: Log, path: str | Path) -> None:

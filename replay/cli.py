@@ -1,0 +1,176 @@
+"""The ``replay`` command: thin typer commands over the library.
+
+Every command that reads a log turns a ``LogReadError`` into one line on stderr naming
+the file, the place and the problem, and exits with status 2; nothing is half-written.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from functools import wraps
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+from . import __version__
+from .readers import LogReadError
+
+app = typer.Typer(
+    name="replay",
+    help="hrc-replay: offline log replay and evaluation for human-robot collaboration research.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+err = Console(stderr=True, highlight=False, soft_wrap=True)
+
+EXIT_BAD_INPUT = 2
+
+
+def friendly(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Bad input becomes one line and exit status 2, never a traceback."""
+
+    @wraps(fn)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except LogReadError as exc:
+            err.print(f"error: {exc}", markup=False)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        except (ValueError, FileNotFoundError) as exc:
+            err.print(f"error: {exc}", markup=False)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+
+    return run
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"hrc-replay {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
+    ] = False,
+) -> None:
+    """hrc-replay: offline log replay and evaluation for human-robot collaboration research."""
+
+
+PathArg = Annotated[Path, typer.Argument(help="A log: .mcap, ROS1 .bag, ROS2 bag directory, .csv or .parquet.")]
+MappingOpt = Annotated[
+    Path | None, typer.Option("--mapping", "-m", help="A mapping TOML file (topic or columns -> canonical stream).")
+]
+
+
+@app.command()
+@friendly
+def inspect(
+    path: PathArg,
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON only (for scripts).")] = False,
+    salvage: Annotated[
+        bool, typer.Option("--salvage", help="Read what is readable before any damage; list what was dropped.")
+    ] = False,
+    mapping: MappingOpt = None,
+) -> None:
+    """Show a log's format, time span, topics and the canonical streams they become."""
+    from .readers import inspect_log
+
+    info = inspect_log(path, mapping=mapping, salvage=salvage)
+    if json_out:
+        print(json.dumps(info, indent=2))
+        return
+    from rich.table import Table
+
+    con = Console()
+    con.print(f"[bold]{info['path']}[/bold]  format {info['format']}  {info['duration_s']:.3f} s")
+    if info["topics"]:
+        t = Table("topic", "type", "count", "stream")
+        for row in info["topics"]:
+            t.add_row(row["topic"], row["type"], str(row["count"]), row["stream"] or "-")
+        con.print(t)
+    s = Table("stream", "samples", "rate (Hz)", "columns")
+    for row in info["streams"]:
+        s.add_row(row["name"], str(row["count"]), f"{row['rate_hz']:.2f}", " ".join(row["columns"]))
+    con.print(s)
+    for w in info["warnings"]:
+        con.print(f"[yellow]warning:[/yellow] {w}", markup=True, highlight=False)
+
+
+@app.command()
+@friendly
+def convert(
+    src: Annotated[Path, typer.Argument(help="The log to read (any format `replay inspect` reads).")],
+    dst: Annotated[Path, typer.Argument(help="Where to write (file, or directory for a ROS2 bag).")],
+    fmt: Annotated[
+        str | None,
+        typer.Option("--format", "-f", help="mcap, ros1, ros2 or parquet (default: from DST's suffix)."),
+    ] = None,
+    mapping: MappingOpt = None,
+    salvage: Annotated[bool, typer.Option("--salvage", help="Convert what is readable before any damage.")] = False,
+) -> None:
+    """Convert a log to MCAP (ROS2 profile), a ROS1 bag, a ROS2 bag or Parquet."""
+    from .readers import open_log
+    from .readers.writers import FORMATS, format_from_suffix, write_log
+
+    fmt = fmt or format_from_suffix(dst)
+    if fmt not in FORMATS:
+        raise ValueError(f"--format must be one of {', '.join(FORMATS)}, not {fmt!r}")
+    if dst.resolve() == src.resolve():
+        raise ValueError(f"{dst}: the output would overwrite the input")
+    log = open_log(src, mapping=mapping, salvage=salvage)
+    write_log(log, dst, fmt)
+    for w in log.metadata.get("warnings", []):
+        err.print(f"warning: {w}", markup=False)
+    n = sum(len(s) for s in log.streams.values())
+    err.print(f"wrote {dst} ({fmt}): {len(log.streams)} streams, {n} samples", markup=False)
+
+
+@app.command()
+@friendly
+def bench(
+    json_out: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+    duration_s: Annotated[float, typer.Option(help="Length of the generated log for the speed runs (s).")] = 60.0,
+    repeats: Annotated[int, typer.Option(help="Runs of each reader; the median is reported.")] = 5,
+    memory_hours: Annotated[
+        float, typer.Option(help="Length of the long log for the peak-memory run (h); 0 skips it.")
+    ] = 1.0,
+    out: Annotated[Path | None, typer.Option(help="Also write the JSON to this file.")] = None,
+) -> None:
+    """Benchmarks: reader speed against mcap and rosbags, and peak memory on a long log."""
+    from .bench import run_benchmarks
+
+    result = run_benchmarks(duration_s=duration_s, repeats=repeats, memory_hours=memory_hours,
+                            progress=not json_out)
+    text = json.dumps(result, indent=2, sort_keys=True)
+    if out:
+        out.write_text(text + "\n")
+    if json_out:
+        print(text)
+    else:
+        from .bench import summary_lines
+
+        for line in summary_lines(result):
+            print(line)
+
+
+@app.command()
+@friendly
+def demo(
+    out: Annotated[Path, typer.Option(help="Directory for everything the demo writes.")] = Path("demo-out"),
+) -> None:
+    """The main job on the bundled fixtures: read each, convert it to every format, inspect each."""
+    from .demo import run_demo
+
+    for line in run_demo(out):
+        print(line)
+
+
+def entry() -> None:  # pragma: no cover - console script shim
+    sys.exit(app())

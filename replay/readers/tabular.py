@@ -1,0 +1,762 @@
+"""Tables as logs: reading CSV and Parquet files, writing Parquet (lossless) and CSV (wide).
+
+``read_table`` tells the two formats apart by content, not by suffix: a Parquet file starts
+with the bytes ``PAR1``; anything else is read as CSV (comma separated, UTF-8, first row the
+header).
+
+Time
+    The time column is the one named by the mapping's ``[table] time_column`` (in its
+    ``time_unit``), else the first of these present (names compared case-insensitively):
+    ``t_ns`` (ns), ``time``, ``t``, ``timestamp``, ``time_s`` (s), ``time_ms`` (ms),
+    ``time_us`` (us). Without one, the ``rate_hz`` argument or ``[table] rate_hz`` gives
+    samples at that rate from t = 0 (sample i at ``round(i * 1e9 / rate_hz)`` ns). Times
+    become int64 nanoseconds exactly: decimal text (CSV) is converted digit by digit, so
+    ``1700000000.123456789`` s is 1700000000123456789 ns (finer than 1 ns rounds half to
+    even); binary floats (a Parquet double column) become ``round(t * 1e9)`` for seconds,
+    which is exact to the ns only up to about 52 days of log time; integers are scaled
+    exactly; Parquet timestamp columns are taken as they are.
+
+Streams, in this order of precedence (each column goes to one stream at most):
+
+1. Mapping ``[[stream]]`` entries with ``columns = [...]`` (exact names, else a unique
+   case-insensitive match): those columns become the stream ``name``. Six columns and a
+   name ending in ``wrench`` get the canonical wrench columns ``fx fy fz tx ty tz``
+   (units N, N·m), seven and ``pose`` the pose columns ``x y z qx qy qz qw``, six and
+   ``twist`` the twist columns ``vx vy vz wx wy wz``; any other entry keeps its column
+   names. ``scale`` multiplies every value, ``clock_offset_s`` (the entry's plus the
+   mapping's) is added to the times, ``frame`` and ``units`` are set as given.
+2. Headers ``<stream>:<column>`` (what ``write_csv`` writes, e.g. ``human/wrench:fx``)
+   group into stream ``<stream>`` with column ``<column>`` (split at the last colon).
+3. Conventions, case-insensitive, with an optional prefix joined by ``_``, ``.``, ``/`` or
+   ``-`` that names the stream (``human_Fx`` -> ``human/wrench``; no prefix -> ``wrench``):
+   ``Fx Fy Fz Tx Ty Tz`` (or ``Mx My Mz`` for the torques) -> wrench;
+   ``x y z qx qy qz qw`` -> pose (``hand_x`` ... -> ``hand/pose``);
+   ``vx vy vz wx wy wz`` -> twist. Only a complete set forms a stream.
+4. Every other numeric column becomes a one-column stream under its own name. A column
+   whose first non-empty cell is not a number is text: it is skipped, with a warning.
+
+Streams whose columns are exactly the wrench, pose or twist columns get the canonical SI
+units unless the mapping says otherwise. Metadata gets ``source`` (the path as given),
+``mapping`` (the mapping file, if any) and, if anything was skipped or dropped,
+``warnings`` (a list of sentences; use ``log.metadata.get("warnings", [])``).
+
+Empty cells
+    Empty cells and the usual missing-value tokens (``NaN``, ``NA``, ``N/A``, ``null``, ...)
+    are NaN. A row whose cells are all empty for a stream is not a sample of that stream:
+    a wide table can hold streams of different rates. A file with a header and no rows
+    gives streams with no samples.
+
+Errors
+    Problems raise ``LogReadError``. A cell that is not a number, in a column that holds
+    numbers, is reported as ``row R, column C`` with the value: R counts rows as a
+    spreadsheet does, the header being row 1 and so the first data row row 2 (blank lines
+    are not counted); in a Parquet file, which has no header row, the first row is row 1.
+    A CSV row with the wrong number of fields is reported the same way. With
+    ``salvage=True`` every row before the first bad one is kept and the log returned, with
+    what was dropped in ``metadata["warnings"]``; for a Parquet file, the row groups before
+    a damaged one. A truncated Parquet file has lost its footer, the index of everything in
+    it, and cannot be salvaged: the error's place is ``footer`` (or the byte offset
+    pyarrow names).
+
+Parquet as written by ``write_parquet`` (lossless)
+    One long table, one row per sample: ``stream`` (dictionary-encoded string), ``t_ns``
+    (int64) and ``c0 .. c{k-1}`` (float64), k being the most columns any stream has; a
+    stream's rows are contiguous, in the order of ``log.streams``, its j-th column in
+    ``cj`` and the columns it does not have null. The file's key-value metadata
+    ``hrc_replay`` holds JSON: per stream its name, columns, units, frame and number of
+    rows, plus the events, segments and metadata of the log. Reading it back gives a log
+    equal to the one written (NaN payloads and -0.0 too), and its metadata is exactly the
+    stored one: ``source`` then is the provenance written with the log, not the Parquet
+    path. Event data must be plain JSON data (lists, not tuples; string keys) to compare
+    equal after the trip. The same log gives a byte-identical file (for one pyarrow
+    version, which the file names in ``created_by``).
+
+CSV as written by ``write_csv`` (for spreadsheets)
+    One wide table: ``t_ns`` and one column ``<stream>:<column>`` per stream column, one row
+    per distinct time (two samples of a stream at the same time get a row each), cells
+    where a stream has no sample left empty. Floats are written in the shortest form that
+    reads back to the same double, so values and times round-trip exactly, and the stream
+    names and columns come back too. Not carried: units (canonical column sets get their
+    SI units back), frames, events, segments, metadata, streams without columns, samples
+    whose values are all NaN (they read as "no sample"), and the order of samples that are
+    not in time order (rows are sorted by time).
+
+Both writers write to a temporary file in the target's directory and rename it into place,
+so a failed write leaves neither a partial file nor a damaged old one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+from collections.abc import Callable
+from dataclasses import dataclass
+from decimal import ROUND_HALF_EVEN, Context, InvalidOperation
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from ..log import (
+    POSE_COLUMNS,
+    POSE_UNITS,
+    TWIST_COLUMNS,
+    TWIST_UNITS,
+    WRENCH_COLUMNS,
+    WRENCH_UNITS,
+    Event,
+    Log,
+    Segment,
+    Stream,
+)
+from .errors import LogReadError
+from .mapping_spec import TIME_UNITS, MappingSpec, StreamRule
+
+__all__ = ["read_table", "write_csv", "write_parquet"]
+
+PARQUET_MAGIC = b"PAR1"
+#: Key of our JSON in the Parquet key-value metadata, and what it declares itself to be.
+METADATA_KEY = "hrc_replay"
+LAYOUT = "hrc-replay/long"
+LAYOUT_VERSION = 1
+
+#: Conventional time column names (compared lower-case), in order of preference, and their units.
+TIME_COLUMNS = {"t_ns": "ns", "time": "s", "t": "s", "timestamp": "s", "time_s": "s", "time_ms": "ms",
+                "time_us": "us"}
+
+#: Stream kinds recognised from column names: canonical columns, their units, and for each
+#: canonical column the names it may have in a table (lower-case, first preferred).
+_KINDS: tuple[tuple[str, tuple[str, ...], tuple[str, ...], tuple[tuple[str, ...], ...]], ...] = (
+    ("wrench", WRENCH_COLUMNS, WRENCH_UNITS,
+     (("fx",), ("fy",), ("fz",), ("tx", "mx"), ("ty", "my"), ("tz", "mz"))),
+    ("pose", POSE_COLUMNS, POSE_UNITS, tuple((c,) for c in POSE_COLUMNS)),
+    ("twist", TWIST_COLUMNS, TWIST_UNITS, tuple((c,) for c in TWIST_COLUMNS)),
+)
+_CANONICAL_UNITS = {cols: units for _, cols, units, _ in _KINDS}
+_PREFIX_SEPARATORS = "_./-"
+
+#: Cell texts that mean "no value": pyarrow's defaults, also when padded with spaces.
+_MISSING = frozenset(pacsv.ConvertOptions().null_values)
+_INT64_MAX = np.iinfo(np.int64).max
+_INT64_MIN = np.iinfo(np.int64).min
+# exact decimal arithmetic for times: 40 digits hold any int64 ns with room to spare
+_DECIMAL = Context(prec=40, rounding=ROUND_HALF_EVEN)
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def read_table(
+    path: str | Path,
+    mapping: MappingSpec | None = None,
+    rate_hz: float | None = None,
+    salvage: bool = False,
+) -> Log:
+    """Read a CSV or Parquet file into a ``Log`` (see the module docstring for the formats).
+
+    ``mapping`` names streams and the time column; ``rate_hz`` (which wins over the
+    mapping's ``[table] rate_hz``) times a table that has no time column. Errors are
+    ``LogReadError``; a bad cell is placed as ``row R, column C`` with the header as row 1,
+    so the first data row of a CSV is row 2. ``salvage=True`` keeps the rows before the
+    first bad one and lists what was dropped in ``metadata["warnings"]``.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise LogReadError(path, "", "file not found")
+    if not p.is_file():
+        raise LogReadError(path, "", "not a regular file")
+    with p.open("rb") as f:
+        head = f.read(len(PARQUET_MAGIC))
+    if not head:
+        raise LogReadError(path, "", "file is empty")
+
+    warnings: list[str] = []
+    if head == PARQUET_MAGIC:
+        pf = _open_parquet(p, path)
+        table = _read_row_groups(pf, path, salvage, warnings)
+        stored = (pf.schema_arrow.metadata or {}).get(METADATA_KEY.encode())
+        if stored is not None:
+            return _log_from_long_table(table, stored, pf.metadata.num_rows, path, warnings)
+        first_row = 1
+    else:
+        table = _read_csv(p, path, salvage, warnings)
+        first_row = 2  # the header is row 1
+    return _log_from_wide_table(table, path, mapping, rate_hz, salvage, warnings, first_row)
+
+
+@dataclass(frozen=True)
+class _Bad:
+    """The first cell of a column that cannot be read, as a 0-based data row index."""
+
+    row: int
+    value: Any
+    problem: str
+
+
+@dataclass
+class _Group:
+    """Table columns that together become one stream."""
+
+    name: str
+    sources: list[str]
+    columns: tuple[str, ...]
+    units: tuple[str, ...] = ()
+    frame: str = ""
+    scale: float = 1.0
+    offset_ns: int = 0
+
+
+def _read_csv(p: Path, path: str | Path, salvage: bool, warnings: list[str]) -> pa.Table:
+    try:
+        # the header first, so that every column can be read as text: numbers are then parsed
+        # by us, which lets a bad cell be found and times be converted from their digits
+        skip_all = pacsv.ParseOptions(invalid_row_handler=lambda row: "skip")
+        with pacsv.open_csv(p, parse_options=skip_all) as reader:
+            names = reader.schema.names
+        convert = pacsv.ConvertOptions(
+            column_types={n: pa.string() for n in names}, strings_can_be_null=True
+        )
+        invalid: list[Any] = []
+
+        def note(row: Any) -> str:
+            invalid.append(row)
+            return "skip"
+
+        parse = pacsv.ParseOptions(invalid_row_handler=note)
+        table = pacsv.read_csv(p, parse_options=parse, convert_options=convert)
+        if invalid:
+            # pyarrow only numbers the rows it rejects when it reads on one thread
+            invalid.clear()
+            table = pacsv.read_csv(
+                p, read_options=pacsv.ReadOptions(use_threads=False), parse_options=parse,
+                convert_options=convert,
+            )
+    except pa.ArrowInvalid as exc:
+        if "Empty CSV file" in str(exc):
+            raise LogReadError(path, "", "no header row (the file holds no text)") from None
+        raise LogReadError(path, "", f"cannot be read as CSV: {exc}") from None
+    if invalid:
+        first = invalid[0]
+        place = f"row {first.number}"
+        problem = f"{first.actual_columns} fields where the header has {first.expected_columns}"
+        if not salvage:
+            raise LogReadError(path, place, problem)
+        keep = first.number - 2  # rows are numbered from the header, row 1
+        dropped = table.num_rows - keep + len(invalid)
+        warnings.append(f"{place}: {problem}; kept the {keep} rows before it, dropped {dropped}")
+        table = table.slice(0, keep)
+    return table
+
+
+def _open_parquet(p: Path, path: str | Path) -> pq.ParquetFile:
+    try:
+        return pq.ParquetFile(p)
+    except (pa.ArrowException, OSError) as exc:
+        raise LogReadError(path, _parquet_place(exc, "footer"), f"damaged Parquet file: {exc}") from None
+
+
+def _parquet_place(exc: Exception, default: str) -> str:
+    m = re.search(r"(?:offset|byte)\s+(\d+)", str(exc))
+    return f"byte {m.group(1)}" if m else default
+
+
+def _read_row_groups(pf: pq.ParquetFile, path: str | Path, salvage: bool, warnings: list[str]) -> pa.Table:
+    # row group by row group, so that damage can be placed and the groups before it salvaged
+    parts = []
+    for i in range(pf.num_row_groups):
+        try:
+            parts.append(pf.read_row_group(i))
+        except (pa.ArrowException, OSError) as exc:
+            place = _parquet_place(exc, f"row group {i}")
+            if not salvage:
+                raise LogReadError(path, place, f"damaged Parquet data: {exc}") from None
+            kept = sum(t.num_rows for t in parts)
+            warnings.append(
+                f"{place}: damaged Parquet data ({exc}); kept the {kept} rows before it, "
+                f"dropped {pf.metadata.num_rows - kept}"
+            )
+            break
+    if not parts:
+        return pf.schema_arrow.empty_table()
+    return pa.concat_tables(parts)
+
+
+def _log_from_long_table(
+    table: pa.Table, stored: bytes, total_rows: int, path: str | Path, warnings: list[str]
+) -> Log:
+    """A log from our own long layout (see ``write_parquet``)."""
+    try:
+        info = json.loads(stored)
+        if info.get("layout") != LAYOUT or not isinstance(info.get("version"), int):
+            raise ValueError(f"not the {LAYOUT} layout")
+        if info["version"] > LAYOUT_VERSION:
+            raise ValueError(f"layout version {info['version']} is newer than this reader's {LAYOUT_VERSION}")
+        specs = info["streams"]
+        if sum(int(s["rows"]) for s in specs) != total_rows:
+            raise ValueError("stream row counts do not add up to the rows of the file")
+        t_all = table.column("t_ns").to_numpy()
+        width = max((len(s["columns"]) for s in specs), default=0)
+        cols = [table.column(f"c{j}").to_numpy() for j in range(width)]
+        streams, start = [], 0
+        for s in specs:
+            # a salvaged file may end inside a stream: that stream keeps what is there
+            stop = min(start + int(s["rows"]), table.num_rows)
+            n_cols = len(s["columns"])
+            if n_cols:
+                values = np.column_stack([c[start:stop] for c in cols[:n_cols]])
+            else:
+                values = np.empty((max(stop - start, 0), 0))
+            columns, units = tuple(s["columns"]), tuple(s["units"])
+            streams.append(Stream(s["name"], t_all[start:stop], values, columns, units, s["frame"]))
+            start += int(s["rows"])
+        metadata = dict(info["metadata"])
+        events = [Event.from_json(e) for e in info["events"]]
+        segments = [Segment.from_json(g) for g in info["segments"]]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LogReadError(path, f"key-value metadata {METADATA_KEY!r}", f"not readable: {exc}") from None
+    if warnings:
+        metadata["warnings"] = [*metadata.get("warnings", []), *warnings]
+    return Log.from_streams(streams, events, segments, metadata)
+
+
+def _log_from_wide_table(
+    table: pa.Table,
+    path: str | Path,
+    mapping: MappingSpec | None,
+    rate_hz: float | None,
+    salvage: bool,
+    warnings: list[str],
+    first_row: int,
+) -> Log:
+    names = [n for n in table.column_names if not n.startswith("__index_level_")]  # pandas' index
+    seen: set[str] = set()
+    for n in names:
+        if n in seen:
+            raise LogReadError(path, "header", f"column {n!r} appears more than once")
+        seen.add(n)
+    for n in [n for n in names if not n.strip()]:
+        warnings.append(f"column {names.index(n) + 1} has no name; skipped")
+    free = [n for n in names if n.strip()]  # columns not yet given to a stream
+
+    time_name, factor = _find_time_column(free, mapping, path)
+    if time_name is not None:
+        free.remove(time_name)
+        t_ns, t_bad = _to_ns(table.column(time_name), factor)
+    else:
+        rate = rate_hz if rate_hz is not None else (mapping.table.rate_hz if mapping else None)
+        if rate is None:
+            raise LogReadError(
+                path, "header",
+                f"no time column ({', '.join(TIME_COLUMNS)}) and no rate given (rate_hz or [table] rate_hz)",
+            )
+        if not rate > 0:
+            raise LogReadError(path, "", f"rate must be positive, not {rate!r}")
+        t_ns = np.rint(np.arange(table.num_rows, dtype=np.float64) * 1e9 / rate).astype(np.int64)
+        t_bad = None
+
+    global_offset = mapping.offset_ns(None) if mapping else 0
+    groups = _mapped_groups(free, names, mapping, path)
+    for g in _colon_groups(free) + _convention_groups(free):
+        g.offset_ns = global_offset
+        groups.append(g)
+
+    # every column a stream reads, with its first unreadable cell
+    values: dict[str, np.ndarray] = {}
+    bads: list[tuple[int, int, str, _Bad]] = []  # (row, column position, column, what)
+    if t_bad is not None:
+        bads.append((t_bad.row, names.index(time_name), str(time_name), t_bad))
+    for name in [s for g in groups for s in g.sources]:
+        values[name], bad = _to_float(table.column(name))
+        if bad is not None:
+            bads.append((bad.row, names.index(name), name, bad))
+    for name in list(free):
+        v, bad = _to_float(table.column(name))
+        if bad is not None and bad.row == _first_filled(table.column(name)):
+            row = bad.row + first_row
+            warnings.append(f"column {name!r} holds text ({bad.value!r} in row {row}); skipped")
+            continue
+        values[name] = v
+        if bad is not None:
+            bads.append((bad.row, names.index(name), name, bad))
+        groups.append(_Group(name, [name], (name,), offset_ns=global_offset))
+
+    n_rows = table.num_rows
+    if bads:
+        row, _, column, bad = min(bads, key=lambda b: (b[0], b[1]))
+        place = f"row {row + first_row}, column {column}"
+        if not salvage:
+            raise LogReadError(path, place, bad.problem)
+        warnings.append(f"{place}: {bad.problem}; kept the {row} rows before it, dropped {n_rows - row}")
+        n_rows = row
+
+    streams: dict[str, Stream] = {}
+    for g in groups:
+        if g.name in streams:
+            raise LogReadError(path, "header", f"two sets of columns make a stream named {g.name!r}")
+        v = np.column_stack([values[s][:n_rows] for s in g.sources])
+        t = t_ns[:n_rows]
+        # a row where all of this stream's cells are empty holds samples of other streams only
+        keep = ~np.isnan(v).all(axis=1)
+        if not keep.all():
+            v, t = v[keep], t[keep]
+        if g.scale != 1.0:
+            v = v * g.scale
+        if g.offset_ns:
+            t = t + np.int64(g.offset_ns)
+        units = g.units or _CANONICAL_UNITS.get(g.columns, ())
+        streams[g.name] = Stream(g.name, t, v, g.columns, units, g.frame)
+
+    metadata: dict[str, Any] = {"source": str(path)}
+    if mapping is not None and mapping.source:
+        metadata["mapping"] = mapping.source
+    if warnings:
+        metadata["warnings"] = warnings
+    return Log(streams, metadata=metadata)
+
+
+def _match(names: list[str], wanted: str) -> str | None:
+    """``wanted`` among ``names``: exactly, else case-insensitively when that is unambiguous."""
+    if wanted in names:
+        return wanted
+    hits = [n for n in names if n.lower() == wanted.lower()]
+    return hits[0] if len(hits) == 1 else None
+
+
+def _find_time_column(
+    free: list[str], mapping: MappingSpec | None, path: str | Path
+) -> tuple[str | None, int]:
+    if mapping is not None and mapping.table.time_column:
+        name = _match(free, mapping.table.time_column)
+        if name is None:
+            raise LogReadError(
+                path, "header", f"no time column {mapping.table.time_column!r} (named by {mapping.source})"
+            )
+        return name, TIME_UNITS[mapping.table.time_unit]
+    for conventional, unit in TIME_COLUMNS.items():
+        name = _match(free, conventional)
+        if name is not None:
+            return name, TIME_UNITS[unit]
+    return None, 1
+
+
+def _mapped_groups(
+    free: list[str], names: list[str], mapping: MappingSpec | None, path: str | Path
+) -> list[_Group]:
+    groups: list[_Group] = []
+    if mapping is None:
+        return groups
+    for i, rule in enumerate(mapping.streams):
+        if not rule.columns:  # a topic rule, for bags
+            continue
+        where = f"[[stream]] entry {i + 1} ({rule.name})"
+        sources = []
+        for c in rule.columns:
+            found = _match(free, c)
+            if found is None:
+                taken = " (the time column or another entry has it)" if _match(names, c) else ""
+                problem = f"{where} of {mapping.source}: no free column {c!r}{taken}"
+                raise LogReadError(path, "header", problem)
+            free.remove(found)
+            sources.append(found)
+        if rule.units and len(rule.units) != len(rule.columns):
+            raise LogReadError(
+                path, "header", f"{where}: {len(rule.units)} units for {len(rule.columns)} columns"
+            )
+        columns, units = _rule_columns(rule)
+        groups.append(
+            _Group(rule.name, sources, columns, tuple(rule.units) or units, rule.frame or "", rule.scale,
+                   mapping.offset_ns(rule))
+        )
+    return groups
+
+
+def _rule_columns(rule: StreamRule) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Canonical columns (and units) when the entry's size and name say which kind it is."""
+    for kind, columns, units, _ in _KINDS:
+        if len(rule.columns) == len(columns) and rule.name.endswith(kind):
+            return columns, units
+    return tuple(rule.columns), ()
+
+
+def _colon_groups(free: list[str]) -> list[_Group]:
+    by_stream: dict[str, list[str]] = {}
+    for n in list(free):
+        stream, sep, column = n.rpartition(":")
+        if sep and stream and column:
+            by_stream.setdefault(stream, []).append(n)
+            free.remove(n)
+    return [_Group(s, cols, tuple(c.rpartition(":")[2] for c in cols)) for s, cols in by_stream.items()]
+
+
+def _convention_groups(free: list[str]) -> list[_Group]:
+    groups: list[_Group] = []
+    for kind, columns, _, aliases in _KINDS:
+        # (prefix, canonical index) -> (alias preference, column): the preferred name wins
+        found: dict[tuple[str, int], tuple[int, str]] = {}
+        for n in free:
+            low = n.lower()
+            for idx, names in enumerate(aliases):
+                for pref, alias in enumerate(names):
+                    prefix = _prefix_of(low, alias)
+                    if prefix is not None and ((prefix, idx) not in found or pref < found[(prefix, idx)][0]):
+                        found[(prefix, idx)] = (pref, n)
+        for prefix in sorted({p for p, _ in found}):
+            sources = [found[(prefix, idx)][1] for idx in range(len(columns)) if (prefix, idx) in found]
+            if len(sources) < len(columns) or any(s not in free for s in sources):
+                continue  # an incomplete set: its columns stay one-column streams
+            for s in sources:
+                free.remove(s)
+            groups.append(_Group(f"{prefix}/{kind}" if prefix else kind, sources, columns))
+    return groups
+
+
+def _prefix_of(low: str, alias: str) -> str | None:
+    """The stream prefix of a lower-case column name for a conventional name, or None."""
+    if low == alias:
+        return ""
+    if len(low) > len(alias) + 1 and low.endswith(alias) and low[-len(alias) - 1] in _PREFIX_SEPARATORS:
+        return low[: -len(alias) - 1]
+    return None
+
+
+def _first_filled(col: pa.ChunkedArray) -> int:
+    """Index of the first cell that is not empty (for text, not a missing-value token)."""
+    for i, cell in enumerate(col.to_pylist()):
+        if cell is not None and not (isinstance(cell, str) and cell.strip() in _MISSING):
+            return i
+    return -1
+
+
+def _to_float(col: pa.ChunkedArray) -> tuple[np.ndarray, _Bad | None]:
+    """The column as float64 (empty -> NaN) and its first cell that is not a number."""
+    if pa.types.is_dictionary(col.type):
+        col = col.cast(col.type.value_type)
+    typ = col.type
+    if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+        try:
+            return pc.cast(col, pa.float64()).to_numpy(), None
+        except pa.ArrowInvalid:
+            pass  # some cell is not a number as pyarrow reads them: find it, cell by cell
+        out = np.full(len(col), np.nan)
+        for i, cell in enumerate(col.to_pylist()):
+            if cell is None or cell.strip() in _MISSING:
+                continue
+            try:
+                out[i] = float(cell)
+            except ValueError:
+                return out, _Bad(i, cell, f"not a number: {cell!r}")
+        return out, None
+    numeric = (pa.types.is_integer, pa.types.is_floating, pa.types.is_boolean, pa.types.is_null)
+    if any(is_kind(typ) for is_kind in numeric):
+        return pc.cast(col, pa.float64()).to_numpy(), None
+    return np.full(len(col), np.nan), _Bad(0, None, f"holds {typ}, not numbers")
+
+
+def _to_ns(col: pa.ChunkedArray, factor: int) -> tuple[np.ndarray, _Bad | None]:
+    """A time column as int64 ns (``factor`` ns per unit) and its first unreadable cell."""
+    typ = col.type
+    if col.null_count:
+        first = int(np.argmax(pc.is_null(col).to_numpy(zero_copy_only=False)))
+        bad: _Bad | None = _Bad(first, None, "no time")
+    else:
+        bad = None
+    if pa.types.is_timestamp(typ):
+        ns = pc.fill_null(pc.cast(col, pa.timestamp("ns", typ.tz)).cast(pa.int64()), 0)
+        return ns.to_numpy().astype(np.int64), bad
+    if pa.types.is_integer(typ):
+        return _scale_ints(pc.fill_null(pc.cast(col, pa.int64()), 0).to_numpy(), factor, bad)
+    if pa.types.is_floating(typ):
+        # a binary float has no digits to read: round(t * factor), exact to 1 ns while
+        # |t * factor| < 2**52
+        v = col.to_numpy() * float(factor)
+        wrong = ~np.isfinite(v) | (np.abs(v) >= 2.0**63)
+        if wrong.any():
+            i = int(np.argmax(wrong))
+            if bad is None or i < bad.row:
+                bad = _Bad(i, col[i].as_py(), f"not a time: {col[i].as_py()!r}")
+            v[wrong] = 0.0
+        return np.rint(v).astype(np.int64), bad
+    if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+        arr = col.combine_chunks()
+        if bad is None:
+            try:
+                return _scale_ints(pc.cast(arr, pa.int64()).to_numpy(), factor, None)
+            except pa.ArrowInvalid:
+                pass
+            fast = _fixed_point_to_ns(arr, factor)
+            if fast is not None:
+                return fast, None
+        return _decimal_cells_to_ns(arr.to_pylist(), factor)
+    return np.zeros(len(col), dtype=np.int64), _Bad(0, None, f"holds {typ}, not times")
+
+
+def _scale_ints(v: np.ndarray, factor: int, bad: _Bad | None) -> tuple[np.ndarray, _Bad | None]:
+    if factor == 1:
+        return v.astype(np.int64), bad
+    wrong = np.abs(v) > _INT64_MAX // factor
+    if wrong.any():
+        i = int(np.argmax(wrong))
+        if bad is None or i < bad.row:
+            bad = _Bad(i, int(v[i]), _out_of_range(v[i]))
+        v = np.where(wrong, 0, v)
+    return v.astype(np.int64) * np.int64(factor), bad
+
+
+def _out_of_range(value: Any) -> str:
+    return f"time {value!r} is out of the int64 ns range (is the time unit right? see [table] time_unit)"
+
+
+def _fixed_point_to_ns(arr: pa.Array, factor: int) -> np.ndarray | None:
+    """Decimal texts like ``-12.345`` as exact ns, vectorised; None when some cell needs the slow path."""
+    digits = len(str(factor)) - 1  # factor is a power of ten
+    parts = pc.extract_regex(arr, r"^(?P<sign>-?)(?P<whole>\d{1,18})(?:\.(?P<frac>\d*))?$")
+    if parts.null_count:
+        return None  # not all cells are plain decimals
+    frac = parts.field("frac")
+    if len(arr) and pc.max(pc.utf8_length(frac)).as_py() > digits:
+        return None  # finer than 1 ns: rounding is left to Decimal
+    whole = pc.cast(parts.field("whole"), pa.int64()).to_numpy()
+    if len(whole) and whole.max() > (_INT64_MAX - factor) // factor:
+        return None
+    if digits:
+        fraction = pc.cast(pc.utf8_rpad(frac, width=digits, padding="0"), pa.int64()).to_numpy()
+    else:
+        fraction = np.zeros(len(arr), dtype=np.int64)
+    ns = whole * np.int64(factor) + fraction
+    negative = pc.equal(parts.field("sign"), "-").to_numpy(zero_copy_only=False)
+    return np.where(negative, -ns, ns)
+
+
+def _decimal_cells_to_ns(cells: list[str | None], factor: int) -> tuple[np.ndarray, _Bad | None]:
+    out = np.zeros(len(cells), dtype=np.int64)
+    for i, cell in enumerate(cells):
+        if cell is None or cell.strip() in _MISSING:
+            return out, _Bad(i, cell, "no time")
+        try:
+            ns = int(_DECIMAL.multiply(_DECIMAL.create_decimal(cell.strip()), factor).to_integral_value(
+                rounding=ROUND_HALF_EVEN, context=_DECIMAL))
+        except (InvalidOperation, ValueError, OverflowError):
+            return out, _Bad(i, cell, f"not a time: {cell!r}")
+        if not _INT64_MIN <= ns <= _INT64_MAX:
+            return out, _Bad(i, cell, _out_of_range(cell))
+        out[i] = ns
+    return out, None
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def write_parquet(log: Log, path: str | Path) -> None:
+    """Write ``log`` losslessly to a Parquet file in the long layout (see the module docstring).
+
+    The same log always gives the same bytes. Raises ``TypeError`` if event data or metadata
+    is not JSON data, before anything is written.
+    """
+    streams = list(log.streams.values())
+    sizes = [len(s) for s in streams]
+    width = max((len(s.columns) for s in streams), default=0)
+    info = {
+        "layout": LAYOUT,
+        "version": LAYOUT_VERSION,
+        "streams": [
+            {"name": s.name, "columns": list(s.columns), "units": list(s.units), "frame": s.frame,
+             "rows": len(s)}
+            for s in streams
+        ],
+        "events": [e.to_json() for e in log.events],
+        "segments": [g.to_json() for g in log.segments],
+        "metadata": dict(log.metadata),
+    }
+    # sorted keys and no whitespace: the same log gives the same text, hence the same file
+    text = json.dumps(info, sort_keys=True, ensure_ascii=False, separators=(",", ":"))
+
+    indices = np.repeat(np.arange(len(streams), dtype=np.int32), sizes)
+    columns: dict[str, pa.Array] = {
+        "stream": pa.DictionaryArray.from_arrays(
+            pa.array(indices, pa.int32()), pa.array([s.name for s in streams], pa.string())
+        ),
+        "t_ns": pa.array(_concat([s.t_ns for s in streams], np.int64), pa.int64()),
+    }
+    for j in range(width):
+        # a stream without a j-th column has nulls there; its NaN values stay NaN values
+        parts = [s.values[:, j] if j < len(s.columns) else np.zeros(len(s)) for s in streams]
+        absent = [np.full(len(s), j >= len(s.columns)) for s in streams]
+        columns[f"c{j}"] = pa.array(_concat(parts, np.float64), pa.float64(), mask=_concat(absent, bool))
+    table = pa.table(columns).replace_schema_metadata({METADATA_KEY: text})
+
+    def write(tmp: Path) -> None:
+        # no dictionary for the values: plain encoding keeps every bit and costs nothing in exactness
+        pq.write_table(table, tmp, compression="zstd", use_dictionary=["stream"])
+
+    _write_atomically(Path(path), write)
+
+
+def write_csv(log: Log, path: str | Path) -> None:
+    """Write ``log`` as one wide CSV table for spreadsheets (see the module docstring for what
+    it does not carry). ``read_table`` reads the streams and values back exactly.
+
+    Raises ``ValueError`` for a column name with a ``:`` (the header could not be split back).
+    """
+    streams = [s for s in log.streams.values() if s.columns]
+    for s in streams:
+        for c in s.columns:
+            if ":" in c:
+                raise ValueError(f"stream {s.name!r}: column {c!r} has a ':', which CSV headers cannot hold")
+    # a row per (time, k), k counting the earlier samples of one stream at that same time, so
+    # that repeated timestamps get rows of their own instead of overwriting each other
+    keyed = []
+    for s in streams:
+        order = np.argsort(s.t_ns, kind="stable")
+        t = s.t_ns[order]
+        k = np.arange(len(t)) - np.searchsorted(t, t, side="left")
+        keyed.append((s, order, t, k))
+    if keyed:
+        keys = np.unique(np.column_stack([_concat([t for _, _, t, _ in keyed], np.int64),
+                                          _concat([k for _, _, _, k in keyed], np.int64)]), axis=0)
+    else:
+        keys = np.empty((0, 2), dtype=np.int64)
+    row_t = keys[:, 0]
+    columns: dict[str, pa.Array] = {"t_ns": pa.array(row_t, pa.int64())}
+    for s, order, t, k in keyed:
+        # the rows of one time are k = 0, 1, ... in turn, so a sample's row is first-of-its-time + k
+        rows = np.searchsorted(row_t, t, side="left") + k
+        absent = np.ones(len(row_t), dtype=bool)
+        absent[rows] = False
+        for j, c in enumerate(s.columns):
+            cell = np.zeros(len(row_t))
+            cell[rows] = s.values[order, j]
+            columns[f"{s.name}:{c}"] = pa.array(cell, pa.float64(), mask=absent)
+
+    def write(tmp: Path) -> None:
+        # pyarrow writes the shortest text that reads back to the same double, nulls as empty cells
+        pacsv.write_csv(pa.table(columns), tmp)
+
+    _write_atomically(Path(path), write)
+
+
+def _concat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
+    return np.concatenate(parts).astype(dtype, copy=False) if parts else np.empty(0, dtype=dtype)
+
+
+def _write_atomically(target: Path, write: Callable[[Path], None]) -> None:
+    """Write through a temporary file beside ``target`` and rename it into place."""
+    tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}.tmp")
+    # created here with mode 0o666 so that the umask applies as it would to the file itself
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    try:
+        write(tmp)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)  # the data is on disk before the name points at it
+        finally:
+            os.close(fd)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
