@@ -332,7 +332,9 @@ class _Bag:
         if dlen > self.size - data_pos and op != OP_CHUNK:
             # a cut chunk may still be salvaged in part; other records are dropped whole
             left = self.size - data_pos
-            raise Damaged(place, f"record truncated: it has {dlen} data bytes, the file {left} left")
+            raise Damaged(
+                place, f"record truncated: its {dlen} data bytes run past the end of the file ({left} left)"
+            )
         return op, header, fields, data_pos, dlen
 
     def _connection(self, header: bytes, fields: Fields, data: bytes, place: str) -> None:
@@ -472,6 +474,10 @@ class _Bag:
             problem = f"chunk truncated: the file ends {dlen - have} bytes before the chunk's end"
         if problem is not None and not self.salvage:
             raise Damaged(place, problem)
+        if problem is not None and have == dlen and compression != "none":
+            # the compressed bytes are all there but wrong: what they decoded to before the
+            # error was detected is not checked by any CRC yet, so none of it is trusted
+            raise Damaged(place, f"{problem}; dropped this chunk")
         batches, damage = self._split(data, place)
         if problem is not None and damage is not None and damage.problem.startswith("record truncated"):
             damage = None  # a partial chunk ends mid-record: the chunk's problem says why
@@ -483,7 +489,7 @@ class _Bag:
             raise damage
         if problem is not None:
             kept = sum(len(b) for b in batches)
-            raise Damaged(place, f"{problem}; kept the {kept} complete messages before the damage")
+            raise Damaged(place, f"{problem}; kept the {kept} whole messages before the damage")
 
     def _check_order(self, batches: list[RawBatch]) -> None:
         if not batches:

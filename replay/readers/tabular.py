@@ -14,7 +14,8 @@ Time
     ``1700000000.123456789`` s is 1700000000123456789 ns (finer than 1 ns rounds half to
     even); binary floats (a Parquet double column) become ``round(t * 1e9)`` for seconds,
     which is exact to the ns only up to about 52 days of log time; integers are scaled
-    exactly; Parquet timestamp columns are taken as they are.
+    exactly; ISO 8601 date-times (CSV text without a zone is taken as UTC) and Parquet
+    timestamp columns become ns since the Unix epoch, whatever the time unit says.
 
 Streams, in this order of precedence (each column goes to one stream at most):
 
@@ -590,6 +591,8 @@ def _to_ns(col: pa.ChunkedArray, factor: int) -> tuple[np.ndarray, _Bad | None]:
             except pa.ArrowInvalid:
                 pass
             fast = _fixed_point_to_ns(arr, factor)
+            if fast is None:
+                fast = _iso_to_ns(arr)
             if fast is not None:
                 return fast, None
         return _decimal_cells_to_ns(arr.to_pylist(), factor)
@@ -631,6 +634,16 @@ def _fixed_point_to_ns(arr: pa.Array, factor: int) -> np.ndarray | None:
     ns = whole * np.int64(factor) + fraction
     negative = pc.equal(parts.field("sign"), "-").to_numpy(zero_copy_only=False)
     return np.where(negative, -ns, ns)
+
+
+def _iso_to_ns(arr: pa.Array) -> np.ndarray | None:
+    """ISO 8601 date-times (``2024-05-01T12:00:00.25``, naive = UTC, or with an offset) as ns, or None."""
+    for zone in (None, "UTC"):  # pyarrow parses either all-naive or all-zoned texts
+        try:
+            return pc.cast(arr, pa.timestamp("ns", zone)).cast(pa.int64()).to_numpy()
+        except pa.ArrowInvalid:
+            continue
+    return None
 
 
 def _decimal_cells_to_ns(cells: list[str | None], factor: int) -> tuple[np.ndarray, _Bad | None]:
