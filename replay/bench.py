@@ -40,10 +40,14 @@ def _values_mcap(path: Path) -> dict[str, np.ndarray]:
 
     out: dict[str, list] = {t: [] for t in (*WRENCH_TOPICS, POSE_TOPIC)}
     with open(path, "rb") as f:
-        for _s, channel, _m, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        for _s, channel, _m, msg in make_reader(
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
             if channel.topic in WRENCH_TOPICS:
                 w = msg.wrench
-                out[channel.topic].append((w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z))
+                out[channel.topic].append(
+                    (w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z)
+                )
             elif channel.topic == POSE_TOPIC:
                 p, q = msg.pose.position, msg.pose.orientation
                 out[channel.topic].append((p.x, p.y, p.z, q.x, q.y, q.z, q.w))
@@ -150,15 +154,18 @@ def memory_benchmark(hours: float, workdir: Path, progress: bool) -> dict[str, A
                 print(f"  writing the long log: window {i + 1}/{n_windows}", file=sys.stderr)
             piece = comanipulation_like(window_s, seed=i)
             shift = i * int(window_s * 1e9)
-            w.write(s.__class__(s.name, s.t_ns + shift, s.values, s.columns, s.units, s.frame)
-                    for s in piece.streams.values())
+            w.write(
+                s.__class__(s.name, s.t_ns + shift, s.values, s.columns, s.units, s.frame)
+                for s in piece.streams.values()
+            )
     out: dict[str, Any] = {"hours": hours, "file_bytes": path.stat().st_size}
     for mode in ("windows", "whole"):
         if progress:
             print(f"  reading the long log ({mode})", file=sys.stderr)
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-c", _CHILD, str(path), mode], capture_output=True, text=True,
-                              check=True)
+        proc = subprocess.run(
+            [sys.executable, "-c", _CHILD, str(path), mode], capture_output=True, text=True, check=True
+        )
         res = json.loads(proc.stdout.strip().splitlines()[-1])
         out[f"{mode}_peak_rss_mb"] = round(res["peak_rss_bytes"] / 2**20, 1)
         out[f"{mode}_seconds"] = round(time.perf_counter() - t0, 2)
@@ -166,8 +173,9 @@ def memory_benchmark(hours: float, workdir: Path, progress: bool) -> dict[str, A
     return out
 
 
-def run_benchmarks(duration_s: float = 60.0, repeats: int = 5, memory_hours: float = 1.0,
-                   progress: bool = True) -> dict[str, Any]:
+def run_benchmarks(
+    duration_s: float = 60.0, repeats: int = 5, memory_hours: float = 1.0, progress: bool = True
+) -> dict[str, Any]:
     """Every benchmark section, as the JSON ``replay bench --json`` prints."""
     from . import __version__
 
@@ -175,8 +183,10 @@ def run_benchmarks(duration_s: float = 60.0, repeats: int = 5, memory_hours: flo
         work = Path(tmp)
         if progress:
             print("reader benchmark", file=sys.stderr)
-        result: dict[str, Any] = {"version": __version__, "reader": reader_benchmark(duration_s, repeats, work,
-                                                                                      progress)}
+        result: dict[str, Any] = {
+            "version": __version__,
+            "reader": reader_benchmark(duration_s, repeats, work, progress),
+        }
         if memory_hours > 0:
             if progress:
                 print("memory benchmark", file=sys.stderr)
@@ -191,7 +201,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         f"  mcap + mcap-ros2-support  {r['mcap_msgs_per_s']:>12,} msg/s",
         f"  rosbags AnyReader         {r['rosbags_msgs_per_s']:>12,} msg/s",
         f"  replay (MCAP file)        {r['replay_msgs_per_s']:>12,} msg/s   x{r['speedup_vs_mcap']} vs mcap",
-        f"  replay (ROS2 bag)         {r['replay_bag_msgs_per_s']:>12,} msg/s   x{r['speedup_vs_rosbags']} vs rosbags",
+        f"  replay (ROS2 bag)         {r['replay_bag_msgs_per_s']:>12,} msg/s"
+        f"   x{r['speedup_vs_rosbags']} vs rosbags",
         f"  identical values: {r['identical_values']}",
     ]
     if "memory" in result:

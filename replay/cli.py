@@ -63,9 +63,12 @@ def main(
     """hrc-replay: offline log replay and evaluation for human-robot collaboration research."""
 
 
-PathArg = Annotated[Path, typer.Argument(help="A log: .mcap, ROS1 .bag, ROS2 bag directory, .csv or .parquet.")]
+PathArg = Annotated[
+    Path, typer.Argument(help="A log: .mcap, ROS1 .bag, ROS2 bag directory, .csv or .parquet.")
+]
 MappingOpt = Annotated[
-    Path | None, typer.Option("--mapping", "-m", help="A mapping TOML file (topic or columns -> canonical stream).")
+    Path | None,
+    typer.Option("--mapping", "-m", help="A mapping TOML file (topic or columns -> canonical stream)."),
 ]
 
 
@@ -75,7 +78,8 @@ def inspect(
     path: PathArg,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON only (for scripts).")] = False,
     salvage: Annotated[
-        bool, typer.Option("--salvage", help="Read what is readable before any damage; list what was dropped.")
+        bool,
+        typer.Option("--salvage", help="Read what is readable before any damage; list what was dropped."),
     ] = False,
     mapping: MappingOpt = None,
 ) -> None:
@@ -113,7 +117,9 @@ def convert(
         typer.Option("--format", "-f", help="mcap, ros1, ros2 or parquet (default: from DST's suffix)."),
     ] = None,
     mapping: MappingOpt = None,
-    salvage: Annotated[bool, typer.Option("--salvage", help="Convert what is readable before any damage.")] = False,
+    salvage: Annotated[
+        bool, typer.Option("--salvage", help="Convert what is readable before any damage.")
+    ] = False,
 ) -> None:
     """Convert a log to MCAP (ROS2 profile), a ROS1 bag, a ROS2 bag or Parquet."""
     from .readers import open_log
@@ -126,7 +132,7 @@ def convert(
         raise ValueError(f"{dst}: the output would overwrite the input")
     log = open_log(src, mapping=mapping, salvage=salvage)
     write_log(log, dst, fmt)
-    for w in log.metadata.get("warnings", []):
+    for w in log.warnings:
         err.print(f"warning: {w}", markup=False)
     n = sum(len(s) for s in log.streams.values())
     err.print(f"wrote {dst} ({fmt}): {len(log.streams)} streams, {n} samples", markup=False)
@@ -136,7 +142,9 @@ def convert(
 @friendly
 def bench(
     json_out: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
-    duration_s: Annotated[float, typer.Option(help="Length of the generated log for the speed runs (s).")] = 60.0,
+    duration_s: Annotated[
+        float, typer.Option(help="Length of the generated log for the speed runs (s).")
+    ] = 60.0,
     repeats: Annotated[int, typer.Option(help="Runs of each reader; the median is reported.")] = 5,
     memory_hours: Annotated[
         float, typer.Option(help="Length of the long log for the peak-memory run (h); 0 skips it.")
@@ -146,8 +154,9 @@ def bench(
     """Benchmarks: reader speed against mcap and rosbags, and peak memory on a long log."""
     from .bench import run_benchmarks
 
-    result = run_benchmarks(duration_s=duration_s, repeats=repeats, memory_hours=memory_hours,
-                            progress=not json_out)
+    result = run_benchmarks(
+        duration_s=duration_s, repeats=repeats, memory_hours=memory_hours, progress=not json_out
+    )
     text = json.dumps(result, indent=2, sort_keys=True)
     if out:
         out.write_text(text + "\n")

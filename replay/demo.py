@@ -23,8 +23,11 @@ def fixture_logs(root: Path = FIXTURES) -> list[Path]:
     """The bundled fixture logs (one file, or bag directory, each)."""
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: the fixtures directory is missing")
-    return sorted(p for p in root.iterdir() if p.suffix in (".mcap", ".bag", ".parquet", ".csv") or
-                  (p / "metadata.yaml").is_file())
+    return sorted(
+        p
+        for p in root.iterdir()
+        if p.suffix in (".mcap", ".bag", ".parquet", ".csv") or (p / "metadata.yaml").is_file()
+    )
 
 
 def run_demo(out: Path) -> Iterator[str]:
@@ -34,13 +37,20 @@ def run_demo(out: Path) -> Iterator[str]:
         log = open_log(src)
         yield f"{src.name}: {len(log.streams)} streams, {sum(len(s) for s in log.streams.values())} samples"
         for fmt in FORMATS:
-            dst = out / f"{src.stem}.{fmt}{SUFFIX[fmt]}"
+            dst = out / f"{src.stem}-{fmt}{SUFFIX[fmt]}"
             write_log(log, dst, fmt)
             back = open_log(dst)
             same = back == log
             info = inspect_log(dst)
-            summary.append({"source": src.name, "format": fmt, "path": str(dst), "equal": same,
-                            "streams": info["streams"]})
+            summary.append(
+                {
+                    "source": src.name,
+                    "format": fmt,
+                    "path": str(dst),
+                    "equal": same,
+                    "streams": info["streams"],
+                }
+            )
             yield f"  -> {dst.name:40s} read back {'equal' if same else 'DIFFERENT'}"
             if not same:
                 raise RuntimeError(f"{dst}: reading back did not give the log that was written")

@@ -175,6 +175,9 @@ class Log:
     events: tuple[Event, ...] = ()
     segments: tuple[Segment, ...] = ()
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    #: what the reader noticed (irregular stamps, salvaged damage); not part of equality,
+    #: since it says how a file was read, not what the log holds
+    warnings: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         streams = dict(self.streams)
@@ -184,6 +187,7 @@ class Log:
         object.__setattr__(self, "streams", dict(sorted(streams.items())))
         object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: (e.t_ns, e.kind))))
         object.__setattr__(self, "segments", tuple(self.segments))
+        object.__setattr__(self, "warnings", tuple(self.warnings))
         # JSON round trip: metadata must be plain data so that every format can store it
         object.__setattr__(self, "metadata", json.loads(json.dumps(dict(self.metadata), sort_keys=True)))
 
@@ -193,8 +197,15 @@ class Log:
         events: Iterable[Event] = (),
         segments: Iterable[Segment] = (),
         metadata: Mapping[str, Any] | None = None,
+        warnings: Iterable[str] = (),
     ) -> Log:
-        return Log({s.name: s for s in streams}, tuple(events), tuple(segments), dict(metadata or {}))
+        return Log(
+            {s.name: s for s in streams},
+            tuple(events),
+            tuple(segments),
+            dict(metadata or {}),
+            tuple(warnings),
+        )
 
     def __getitem__(self, name: str) -> Stream:
         return self.streams[name]
@@ -242,6 +253,7 @@ class Log:
             tuple(e for e in self.events if start_ns <= e.t_ns < end_ns),
             tuple(segs),
             self.metadata,
+            self.warnings,
         )
 
 

@@ -32,8 +32,13 @@ def _pose(rng: np.random.Generator, t_s: np.ndarray) -> np.ndarray:
     return np.concatenate([pos, quat], axis=1)
 
 
-def comanipulation_like(duration_s: float = 60.0, seed: int = 0, wrench_hz: float = 1000.0,
-                        pose_hz: float = 100.0, log_id: str = "synthetic") -> Log:
+def comanipulation_like(
+    duration_s: float = 60.0,
+    seed: int = 0,
+    wrench_hz: float = 1000.0,
+    pose_hz: float = 100.0,
+    log_id: str = "synthetic",
+) -> Log:
     """Two wrench streams (``human/wrench``, ``robot/wrench``) and an ``object/pose`` stream.
 
     The benchmark's log: with the defaults, two 1 kHz wrench streams and a 100 Hz pose
@@ -60,6 +65,40 @@ def comanipulation_like(duration_s: float = 60.0, seed: int = 0, wrench_hz: floa
         Segment(EPOCH_NS + third, EPOCH_NS + 2 * third, "CD", "synthetic"),
         Segment(EPOCH_NS + 2 * third, end, "WH", "synthetic"),
     ]
-    meta = {"log_id": log_id, "scenario": "synthetic", "participant": 1, "trial": 1, "condition": "demo",
-            "seed": seed}
+    meta = {
+        "log_id": log_id,
+        "scenario": "synthetic",
+        "participant": 1,
+        "trial": 1,
+        "condition": "demo",
+        "seed": seed,
+    }
     return Log.from_streams(streams, events, segments, meta)
+
+
+def write_fixtures(folder: str) -> list[str]:
+    """The bundled fixtures: a short co-manipulation-like log as MCAP and as a wide CSV."""
+    from pathlib import Path
+
+    from .readers.writers import write_mcap
+
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    log = comanipulation_like(2.0, seed=1, log_id="fixture-comanip")
+    write_mcap(log, out / "comanip_short.mcap")
+    # the same human wrench as a plain sensor export: seconds and Fx..Tz columns
+    w = log["human/wrench"]
+    lines = ["time,Fx,Fy,Fz,Tx,Ty,Tz"]
+    lines += [
+        ",".join([f"{(t - EPOCH_NS) / 1e9:.3f}"] + [f"{v:.6f}" for v in row])
+        for t, row in zip(w.t_ns, w.values, strict=True)
+    ]
+    (out / "ft_sensor_export.csv").write_text("\n".join(lines) + "\n")
+    return [str(out / "comanip_short.mcap"), str(out / "ft_sensor_export.csv")]
+
+
+if __name__ == "__main__":  # python -m replay.synthetic FOLDER
+    import sys
+
+    for path in write_fixtures(sys.argv[1] if len(sys.argv) > 1 else "fixtures"):
+        print(path)

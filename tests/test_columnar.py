@@ -36,17 +36,29 @@ def vec(ts, v):
 def make_msg(ts, kind, stamp, frame, v):
     T = ts.types
     if kind == "geometry_msgs/msg/WrenchStamped":
-        return T[kind](header(ts, stamp, frame), T["geometry_msgs/msg/Wrench"](vec(ts, v[:3]), vec(ts, v[3:6])))
+        return T[kind](
+            header(ts, stamp, frame), T["geometry_msgs/msg/Wrench"](vec(ts, v[:3]), vec(ts, v[3:6]))
+        )
     if kind == "geometry_msgs/msg/TwistStamped":
-        return T[kind](header(ts, stamp, frame), T["geometry_msgs/msg/Twist"](vec(ts, v[:3]), vec(ts, v[3:6])))
+        return T[kind](
+            header(ts, stamp, frame), T["geometry_msgs/msg/Twist"](vec(ts, v[:3]), vec(ts, v[3:6]))
+        )
     if kind == "geometry_msgs/msg/PoseStamped":
-        pose = T["geometry_msgs/msg/Pose"](T["geometry_msgs/msg/Point"](*v[:3]),
-                                           T["geometry_msgs/msg/Quaternion"](*v[3:7]))
+        pose = T["geometry_msgs/msg/Pose"](
+            T["geometry_msgs/msg/Point"](*v[:3]), T["geometry_msgs/msg/Quaternion"](*v[3:7])
+        )
         return T[kind](header(ts, stamp, frame), pose)
     if kind == "sensor_msgs/msg/Imu":
         cov = np.asarray(v[:9], dtype=np.float64)
-        return T[kind](header(ts, stamp, frame), T["geometry_msgs/msg/Quaternion"](*v[:4]), cov,
-                       vec(ts, v[4:7]), cov, vec(ts, v[7:10]), cov)
+        return T[kind](
+            header(ts, stamp, frame),
+            T["geometry_msgs/msg/Quaternion"](*v[:4]),
+            cov,
+            vec(ts, v[4:7]),
+            cov,
+            vec(ts, v[7:10]),
+            cov,
+        )
     raise AssertionError(kind)
 
 
@@ -73,16 +85,23 @@ def columns_equal(bulk, ref):
             np.testing.assert_array_equal(np.asarray(a, dtype=np.float64), b, err_msg=path)
 
 
-KINDS = ["geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/TwistStamped",
-         "geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/Imu"]
+KINDS = [
+    "geometry_msgs/msg/WrenchStamped",
+    "geometry_msgs/msg/TwistStamped",
+    "geometry_msgs/msg/PoseStamped",
+    "sensor_msgs/msg/Imu",
+]
 
 
 @settings(max_examples=60, deadline=None)
 @given(
     kind=st.sampled_from(KINDS),
     ros1=st.booleans(),
-    msgs=st.lists(st.tuples(stamps, frames, st.lists(floats, min_size=10, max_size=10),
-                            st.integers(0, 7)), min_size=1, max_size=12),
+    msgs=st.lists(
+        st.tuples(stamps, frames, st.lists(floats, min_size=10, max_size=10), st.integers(0, 7)),
+        min_size=1,
+        max_size=12,
+    ),
 )
 def test_bulk_decode_equals_rosbags(kind, ros1, msgs):
     ts, fmt = (ROS1, "ros1") if ros1 else (ROS2, "cdr")
@@ -109,8 +128,9 @@ def test_bulk_decode_joint_state_fixed_joint_list(names, rows, data):
     msgs = []
     for stamp, _, _ in rows:
         pos = np.array(data.draw(st.lists(floats, min_size=n, max_size=n)), dtype=np.float64)
-        vel = pos * 2 if vel_on else np.empty(0)
-        eff = pos - 1 if eff_on else np.empty(0)
+        with np.errstate(over="ignore"):  # huge drawn values may overflow to inf: fine here
+            vel = pos * 2 if vel_on else np.empty(0)
+            eff = pos - 1 if eff_on else np.empty(0)
         msgs.append(T["sensor_msgs/msg/JointState"](header(ROS2, stamp, "base"), names, pos, vel, eff))
     payloads = [bytes(ROS2.serialize_cdr(m, "sensor_msgs/msg/JointState")) for m in msgs]
     buf, starts, sizes = batch(payloads, [3] * len(payloads))
@@ -122,9 +142,15 @@ def test_bulk_decode_joint_state_fixed_joint_list(names, rows, data):
 
 def test_changing_sequence_length_is_ragged():
     T = ROS2.types
-    msgs = [T["sensor_msgs/msg/JointState"](header(ROS2, (0, 0), ""), ["a"] * k, np.ones(k), np.empty(0),
-                                            np.empty(0)) for k in (1, 2)]
-    buf, starts, sizes = batch([bytes(ROS2.serialize_cdr(m, "sensor_msgs/msg/JointState")) for m in msgs], [0, 0])
+    msgs = [
+        T["sensor_msgs/msg/JointState"](
+            header(ROS2, (0, 0), ""), ["a"] * k, np.ones(k), np.empty(0), np.empty(0)
+        )
+        for k in (1, 2)
+    ]
+    buf, starts, sizes = batch(
+        [bytes(ROS2.serialize_cdr(m, "sensor_msgs/msg/JointState")) for m in msgs], [0, 0]
+    )
     with pytest.raises(Ragged):
         decode_columns(ROS2, "sensor_msgs/msg/JointState", "cdr", buf, starts, sizes)
 
@@ -139,12 +165,18 @@ def test_short_payload_is_reported_with_its_index():
 
 @settings(max_examples=40, deadline=None)
 @given(
-    kind=st.sampled_from(["geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/TwistStamped",
-                          "geometry_msgs/msg/PoseStamped"]),
+    kind=st.sampled_from(
+        ["geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/PoseStamped"]
+    ),
     ros1=st.booleans(),
     frame=frames,
-    rows=st.lists(st.tuples(st.integers(0, (2**31 - 1) * 10**9 + 999_999_999), st.lists(floats, min_size=7, max_size=7)),
-                  min_size=1, max_size=6),
+    rows=st.lists(
+        st.tuples(
+            st.integers(0, (2**31 - 1) * 10**9 + 999_999_999), st.lists(floats, min_size=7, max_size=7)
+        ),
+        min_size=1,
+        max_size=6,
+    ),
 )
 def test_bulk_encode_equals_rosbags_bytes(kind, ros1, frame, rows):
     ts, fmt = (ROS1, "ros1") if ros1 else (ROS2, "cdr")

@@ -5,7 +5,9 @@ from replay.log import Event, Log, Segment, Stream, concat_streams
 
 
 def make(name="s", n=5, c=2):
-    return Stream(name, np.arange(n) * 10, np.arange(n * c, dtype=float).reshape(n, c), tuple("ab"[:c]), ("m",) * c)
+    return Stream(
+        name, np.arange(n) * 10, np.arange(n * c, dtype=float).reshape(n, c), tuple("ab"[:c]), ("m",) * c
+    )
 
 
 def test_stream_is_immutable_and_typed():

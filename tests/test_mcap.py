@@ -120,7 +120,7 @@ def test_every_layout_reads_the_same(tmp_path, compression, chunked):
     np.testing.assert_array_equal(s.column("fx"), np.arange(50))
     np.testing.assert_array_equal(s.column("tz"), -np.arange(50))
     np.testing.assert_array_equal(s.t_ns, 1_000_000_000 + np.arange(50))  # header stamps, not log time
-    assert s.frame == "" and any("frame changes" in w for w in log.metadata["warnings"])
+    assert s.frame == "" and any("frame changes" in w for w in log.warnings)
 
 
 def test_json_channel_is_decoded(tmp_path):
@@ -144,7 +144,7 @@ def test_schemaless_channel_is_counted_not_decoded(tmp_path):
     _write_raw(path, CompressionType.ZSTD, True, [b"\x01\x02"] * 3, encoding="raw", schema=False)
     info_log = open_log(path)
     assert "ft" not in info_log.streams
-    assert any("counted, not decoded" in w for w in info_log.metadata["warnings"])
+    assert any("counted, not decoded" in w for w in info_log.warnings)
 
 
 def test_time_range_skips_chunks(written, long_log):
@@ -193,7 +193,7 @@ def test_truncated_file_salvages_a_prefix(tmp_path, written, long_log):
     s, full = log["human/wrench"], long_log["human/wrench"]
     assert 0 < len(s) < len(full)
     np.testing.assert_array_equal(s.values, full.values[: len(s)])
-    assert any("dropped" in w for w in log.metadata["warnings"])
+    assert any("dropped" in w for w in log.warnings)
 
 
 def test_bad_crc_is_reported(tmp_path, written):

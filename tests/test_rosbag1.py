@@ -453,6 +453,8 @@ def test_many_chunks_written_by_rosbags(tmp_path: Path, compression) -> None:
     assert sorted((topic, t, raw) for _, topic, t, raw in msgs) == sorted(ref)
     assert {log.connections[c].topic: n for c, n in log.indexed_counts.items()} == dict(index_counts)
     assert UNSORTED_WARNING not in log.warnings
+    with Reader(path) as reader:
+        assert len(reader.chunk_infos) > 10  # the walk went through many chunks
     fx = [
         log.typestore.deserialize_ros1(raw, "geometry_msgs/msg/Wrench").force.x
         for _, topic, _, raw in msgs

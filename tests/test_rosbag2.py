@@ -19,8 +19,10 @@ BAGS = ["cdr_test_mcap", "cdr_test_sqlite3", "talker_mcap", "wbag_split_mcap"]
 
 def metadata_counts(bag):
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    return {t["topic_metadata"]["name"]: (t["topic_metadata"]["type"], t["message_count"])
-            for t in info["topics_with_message_count"]}
+    return {
+        t["topic_metadata"]["name"]: (t["topic_metadata"]["type"], t["message_count"])
+        for t in info["topics_with_message_count"]
+    }
 
 
 def our_messages(bag):
@@ -40,7 +42,7 @@ def test_counts_and_types_match_metadata(name):
     counted = {}
     for topic, _, _ in msgs:
         counted[topic] = counted.get(topic, 0) + 1
-    for topic, (typ, n) in meta.items():
+    for topic, (_, n) in meta.items():
         assert counted.get(topic, 0) == n, topic
     assert {c.topic: c.msgtype for c in raw.connections.values()} == {t: v[0] for t, v in meta.items()}
 
@@ -90,7 +92,7 @@ def test_wrong_serialisation_format_is_a_clear_error():
     text = str(exc.value)
     assert "metadata.yaml" in text and "wrong_format" in text and "/array_topic" in text
     salvaged = open_log(bag, salvage=True)
-    assert any("wrong_format" in w for w in salvaged.metadata["warnings"])
+    assert any("wrong_format" in w for w in salvaged.warnings)
 
 
 def test_directory_without_metadata(tmp_path):
@@ -114,7 +116,7 @@ def test_missing_definition_names_the_type(tmp_path):
     db.close()
     log = open_log(bag)
     assert not log.streams
-    assert any("test_msgs/msg/BasicTypes" in w for w in log.metadata["warnings"])
+    assert any("test_msgs/msg/BasicTypes" in w for w in log.warnings)
 
 
 def test_unsupported_metadata_version(tmp_path):

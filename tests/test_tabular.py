@@ -51,12 +51,20 @@ def _rich_log() -> Log:
             Stream("marker", np.array([7, 7, 9]), np.zeros((3, 0)), ()),
             Stream("gripper", np.array([-5, 2, 1]), np.array([1.5, np.nan, 2.5]), ("width",), ("m",)),
         ],
-        events=[Event(20_000_000, "target", {"id": 3, "xyz": [0.1, 0.2, 0.3], "note": "größer"}),
-                Event(1, "start")],
-        segments=[Segment(0, 30_000_000, "reach", "ann1", 0.75, "first"),
-                  Segment(30_000_000, 50_000_000, "idle")],
-        metadata={"log_id": "L7", "participant": 4, "source": "/data/trial7.mcap",
-                  "nested": {"a": [1, None]}},
+        events=[
+            Event(20_000_000, "target", {"id": 3, "xyz": [0.1, 0.2, 0.3], "note": "größer"}),
+            Event(1, "start"),
+        ],
+        segments=[
+            Segment(0, 30_000_000, "reach", "ann1", 0.75, "first"),
+            Segment(30_000_000, 50_000_000, "idle"),
+        ],
+        metadata={
+            "log_id": "L7",
+            "participant": 4,
+            "source": "/data/trial7.mcap",
+            "nested": {"a": [1, None]},
+        },
     )
 
 
@@ -143,15 +151,25 @@ def test_truncated_parquet_names_the_footer(tmp_path: Path) -> None:
 
 def test_foreign_parquet_uses_conventions(tmp_path: Path) -> None:
     path = tmp_path / "foreign.parquet"
-    df = pd.DataFrame({"time": [0.0, 0.001, 0.002], "Fx": [1, 2, 3], "Fy": 0.0, "Fz": 0.0,
-                       "Tx": 0.0, "Ty": 0.0, "Tz": 0.5, "label": ["a", "b", "c"]})
+    df = pd.DataFrame(
+        {
+            "time": [0.0, 0.001, 0.002],
+            "Fx": [1, 2, 3],
+            "Fy": 0.0,
+            "Fz": 0.0,
+            "Tx": 0.0,
+            "Ty": 0.0,
+            "Tz": 0.5,
+            "label": ["a", "b", "c"],
+        }
+    )
     df.to_parquet(path)
     log = read_table(path)
     assert list(log.streams) == ["wrench"]
     assert log["wrench"].t_ns.tolist() == [0, 1_000_000, 2_000_000]  # round(t * 1e9)
     assert log["wrench"].column("fx").tolist() == [1.0, 2.0, 3.0]
     assert log.metadata["source"] == str(path)
-    assert any("'label'" in w for w in log.metadata["warnings"])
+    assert any("'label'" in w for w in log.warnings)
 
 
 # --------------------------------------------------------------------------- CSV round trip
@@ -162,12 +180,14 @@ def test_csv_round_trip_of_values(tmp_path: Path) -> None:
     raw = rng.integers(0, 2**64, size=(40, 3), dtype=np.uint64).view(np.float64)
     raw[~np.isfinite(raw)] = 1.0
     raw[0, 0], raw[1, 1], raw[2, 2] = -0.0, 5e-324, np.nan  # one NaN in a sample that has values
-    log = Log.from_streams([
-        Stream("human/wrench", np.arange(10) * 3, rng.normal(size=(10, 6)), WRENCH_COLUMNS, WRENCH_UNITS),
-        Stream("objects/cup/3d", np.arange(40) * 7 + 1, raw, ("a", "b", "c")),
-        Stream("clicks", [5, 5, 5, 12], [1.0, 2.0, 3.0, 4.0], ("n",)),  # repeated timestamps
-        Stream("empty", np.zeros(0), np.zeros((0, 2)), ("u", "v")),
-    ])
+    log = Log.from_streams(
+        [
+            Stream("human/wrench", np.arange(10) * 3, rng.normal(size=(10, 6)), WRENCH_COLUMNS, WRENCH_UNITS),
+            Stream("objects/cup/3d", np.arange(40) * 7 + 1, raw, ("a", "b", "c")),
+            Stream("clicks", [5, 5, 5, 12], [1.0, 2.0, 3.0, 4.0], ("n",)),  # repeated timestamps
+            Stream("empty", np.zeros(0), np.zeros((0, 2)), ("u", "v")),
+        ]
+    )
     path = tmp_path / "wide.csv"
     write_csv(log, path)
     back = read_table(path)
@@ -185,9 +205,11 @@ def test_csv_round_trip_of_values(tmp_path: Path) -> None:
 
 
 def test_wrench_columns_with_time_in_seconds(tmp_path: Path) -> None:
-    path = _write(tmp_path, "w.csv", "time,Fx,Fy,Fz,Tx,Ty,Tz\n"
-                  "0.001,1.5,-2,3e2,0.25,0,-0.0\n"
-                  "1700000000.123456789,1,2,3,4,5,6\n")
+    path = _write(
+        tmp_path,
+        "w.csv",
+        "time,Fx,Fy,Fz,Tx,Ty,Tz\n0.001,1.5,-2,3e2,0.25,0,-0.0\n1700000000.123456789,1,2,3,4,5,6\n",
+    )
     log = read_table(path)
     assert list(log.streams) == ["wrench"]
     w = log["wrench"]
@@ -200,8 +222,13 @@ def test_wrench_columns_with_time_in_seconds(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("header", "cell", "ns"),
-    [("t_ns", "123456789012", 123456789012), ("time_ms", "1.5", 1_500_000), ("time_us", "-2", -2000),
-     ("TIMESTAMP", "2.0000000005", 2_000_000_000), ("t", "1e-3", 1_000_000)],
+    [
+        ("t_ns", "123456789012", 123456789012),
+        ("time_ms", "1.5", 1_500_000),
+        ("time_us", "-2", -2000),
+        ("TIMESTAMP", "2.0000000005", 2_000_000_000),
+        ("t", "1e-3", 1_000_000),
+    ],
 )
 def test_time_column_names_and_units(tmp_path: Path, header: str, cell: str, ns: int) -> None:
     log = read_table(_write(tmp_path, "t.csv", f"{header},value\n{cell},1\n"))
@@ -220,8 +247,10 @@ def test_prefixed_wrenches_and_torque_names(tmp_path: Path) -> None:
 
 
 def test_pose_and_twist_columns(tmp_path: Path) -> None:
-    text = ("time,hand_x,hand_y,hand_z,hand_qx,hand_qy,hand_qz,hand_qw,vx,vy,vz,wx,wy,wz,hand_extra\n"
-            "0,1,2,3,0,0,0,1,0.1,0.2,0.3,0,0,1,9\n")
+    text = (
+        "time,hand_x,hand_y,hand_z,hand_qx,hand_qy,hand_qz,hand_qw,vx,vy,vz,wx,wy,wz,hand_extra\n"
+        "0,1,2,3,0,0,0,1,0.1,0.2,0.3,0,0,1,9\n"
+    )
     log = read_table(_write(tmp_path, "p.csv", text))
     assert list(log.streams) == ["hand/pose", "hand_extra", "twist"]
     assert log["hand/pose"].columns == POSE_COLUMNS and log["hand/pose"].units == POSE_UNITS
@@ -230,17 +259,21 @@ def test_pose_and_twist_columns(tmp_path: Path) -> None:
     assert log["hand_extra"].columns == ("hand_extra",)
 
 
+def test_spaced_header_iso_times_and_pandas_index(tmp_path: Path) -> None:
+    text = ",timestamp, Fx, Fy, Fz, Tx, Ty, Tz\n0,2024-01-01T00:00:00.5,1,2,3,4,5,6\n"
+    log = read_table(_write(tmp_path, "s.csv", text))
+    assert list(log.streams) == ["wrench"]
+    assert log["wrench"].t_ns.tolist() == [1_704_067_200_500_000_000]  # naive ISO time is UTC
+    assert list(log.warnings) == ["column 1 has no name; skipped"]
+
+
 def test_incomplete_set_stays_single_columns(tmp_path: Path) -> None:
     log = read_table(_write(tmp_path, "f.csv", "time,Fx,Fy,Fz\n0,1,2,3\n"))
     assert list(log.streams) == ["Fx", "Fy", "Fz"]
 
 
 def test_wide_csv_of_several_rates_drops_empty_rows(tmp_path: Path) -> None:
-    text = ("t_ns,fast:a,slow:b,slow:c\n"
-            "0,1,10,\n"
-            "1,2,,\n"
-            "2,3,,NaN\n"
-            "3,4,11,nan\n")
+    text = "t_ns,fast:a,slow:b,slow:c\n0,1,10,\n1,2,,\n2,3,,NaN\n3,4,11,nan\n"
     log = read_table(_write(tmp_path, "rates.csv", text))
     assert log["fast"].t_ns.tolist() == [0, 1, 2, 3]
     assert log["slow"].t_ns.tolist() == [0, 3]
@@ -250,7 +283,7 @@ def test_wide_csv_of_several_rates_drops_empty_rows(tmp_path: Path) -> None:
 def test_text_column_is_skipped_with_a_warning(tmp_path: Path) -> None:
     log = read_table(_write(tmp_path, "n.csv", "time,a,note\n0,1,\n1,2,started\n"))
     assert list(log.streams) == ["a"]
-    assert log.metadata["warnings"] == ["column 'note' holds text ('started' in row 3); skipped"]
+    assert list(log.warnings) == ["column 'note' holds text ('started' in row 3); skipped"]
 
 
 def test_header_without_rows_gives_empty_streams(tmp_path: Path) -> None:
@@ -265,7 +298,7 @@ def test_header_without_rows_gives_empty_streams(tmp_path: Path) -> None:
 def test_mapping_renames_scales_and_offsets(tmp_path: Path) -> None:
     toml = tmp_path / "map.toml"
     toml.write_text(
-        'clock_offset_s = 1.0\n'
+        "clock_offset_s = 1.0\n"
         '[table]\ntime_column = "stamp"\ntime_unit = "ms"\n'
         '[[stream]]\ncolumns = ["f1", "f2", "f3", "m1", "m2", "m3"]\nname = "human/wrench"\n'
         'scale = 0.5\nclock_offset_s = 0.25\nframe = "ft_link"\n'
@@ -322,8 +355,8 @@ def test_non_numeric_cell_is_named_by_row_and_column(tmp_path: Path) -> None:
 def test_salvage_keeps_rows_before_the_bad_one(tmp_path: Path) -> None:
     log = read_table(_write(tmp_path, "bad.csv", _BAD), salvage=True)
     assert log["wrench"].t_ns.tolist() == [0, 1_000_000_000]
-    assert log.metadata["warnings"] == [
-        "row 4, column Fy: not a number: 'abc'; kept the 2 rows before it, dropped 2"
+    assert list(log.warnings) == [
+        "row 4, column Fy: not a number: 'abc'; kept 2 rows, dropped 2 from there on"
     ]
 
 
@@ -340,7 +373,9 @@ def test_truncated_last_row(tmp_path: Path) -> None:
     assert err.value.place == "row 4"
     log = read_table(path, salvage=True)
     assert log["a"].values.ravel().tolist() == [1.0, 3.0]
-    assert log.metadata["warnings"][0].startswith("row 4: 2 fields where the header has 3")
+    assert list(log.warnings) == [
+        "row 4: 2 fields where the header has 3; kept 2 rows, dropped 1 from there on"
+    ]
 
 
 def test_empty_and_missing_files(tmp_path: Path) -> None:
@@ -377,10 +412,18 @@ def _logs(draw: st.DrawFn) -> Log:
         columns = tuple(f"c{i}" for i in range(width))
         units = tuple(draw(st.sampled_from(["", "N", "m/s"])) for _ in range(width))
         streams.append(Stream(name, t, values, columns, units, draw(st.sampled_from(["", "world"]))))
-    events = [Event(t, k, {"v": v}) for t, k, v in draw(st.lists(
-        st.tuples(st.integers(-(2**40), 2**40), _names, st.integers() | st.text(max_size=5)), max_size=3))]
-    segments = [Segment(a, a + 5, lab) for a, lab in draw(st.lists(st.tuples(st.integers(0, 99), _names),
-                                                                     max_size=3))]
+    events = [
+        Event(t, k, {"v": v})
+        for t, k, v in draw(
+            st.lists(
+                st.tuples(st.integers(-(2**40), 2**40), _names, st.integers() | st.text(max_size=5)),
+                max_size=3,
+            )
+        )
+    ]
+    segments = [
+        Segment(a, a + 5, lab) for a, lab in draw(st.lists(st.tuples(st.integers(0, 99), _names), max_size=3))
+    ]
     return Log.from_streams(streams, events, segments, {"trial": draw(st.integers(0, 9))})
 
 

@@ -52,7 +52,9 @@ def detect_format(path: str | Path) -> str:
     if head.startswith(b"#ROSBAG V2.0"):
         return "ros1"
     if head.startswith(b"#ROSBAG"):
-        raise LogReadError(p, "byte 0", f"ROS1 bag version {head[8:11].decode(errors='replace')} is not supported")
+        raise LogReadError(
+            p, "byte 0", f"ROS1 bag version {head[8:11].decode(errors='replace')} is not supported"
+        )
     if head.startswith(b"PAR1"):
         return "parquet"
     if head.startswith(_SQLITE):
@@ -60,7 +62,9 @@ def detect_format(path: str | Path) -> str:
             return "ros2"
         raise LogReadError(p, "", "an sqlite3 file without the metadata.yaml of a ROS2 bag beside it")
     if b"\x00" in head:
-        raise LogReadError(p, "byte 0", "not a log format hrc-replay knows (MCAP, ROS1/ROS2 bag, CSV, Parquet)")
+        raise LogReadError(
+            p, "byte 0", "not a log format hrc-replay knows (MCAP, ROS1/ROS2 bag, CSV, Parquet)"
+        )
     return "csv"
 
 
@@ -98,7 +102,7 @@ def open_log(
     """Read a whole log into canonical streams.
 
     ``mapping`` is a ``MappingSpec`` or the path of a mapping TOML file. ``salvage`` keeps
-    everything before any damage and lists what was dropped in ``metadata["warnings"]``;
+    everything before any damage and lists what was dropped in ``Log.warnings``;
     without it damage raises ``LogReadError``. ``rate_hz`` is for tables without a time column.
     """
     return _read(path, _mapping(mapping), salvage, rate_hz)[0]
@@ -168,10 +172,7 @@ def _mcap_span(path: Path) -> tuple[int, int] | None:
     from .mcap import _McapFile
 
     mf = _McapFile(path, False, None)
-    try:
-        mf.read_summary()
-    finally:
-        mf.f.close()
+    mf.read_summary()
     if not mf.chunk_ranges:
         return None
     return min(r[0] for r in mf.chunk_ranges), max(r[1] for r in mf.chunk_ranges)
@@ -195,5 +196,5 @@ def inspect_log(
             {"name": s.name, "count": len(s), "columns": list(s.columns), "rate_hz": round(s.rate_hz(), 6)}
             for s in log.streams.values()
         ],
-        "warnings": list(log.metadata.get("warnings", [])),
+        "warnings": list(log.warnings),
     }

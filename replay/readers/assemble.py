@@ -4,7 +4,7 @@ The container readers hand over batches in file order. Here each batch is decode
 bulk where the type allows, else message by message with rosbags), mapped to canonical
 columns, and collected per stream; at the end every stream is put in log-time order
 (stable, so messages received at the same instant keep their recorded order) and its
-timestamps are checked. Irregular stamps are reported in ``Log.metadata["warnings"]``,
+timestamps are checked. Irregular stamps are reported in ``Log.warnings``,
 never re-ordered or dropped.
 """
 
@@ -116,7 +116,13 @@ class Assembler:
                 want = m.wanted_paths(conn.msgtype, rule.field if rule else "")
                 try:
                     return decode_columns(
-                        self.raw.typestore, conn.msgtype, conn.encoding, batch.buf, batch.starts, batch.sizes, want
+                        self.raw.typestore,
+                        conn.msgtype,
+                        conn.encoding,
+                        batch.buf,
+                        batch.starts,
+                        batch.sizes,
+                        want,
                     )
                 except Ragged:
                     pass
@@ -151,7 +157,9 @@ class Assembler:
         if not isinstance(col, StringColumn) or not len(col):
             return ""
         if not col.is_constant():
-            self.warn_once(f"frame:{topic}:{key}", f"{topic}: frame changes within the log; the first is kept")
+            self.warn_once(
+                f"frame:{topic}:{key}", f"{topic}: frame changes within the log; the first is kept"
+            )
         return col.item(0)
 
     def _add_plain(self, conn, batch, cols, rule, name, info) -> None:
@@ -167,8 +175,10 @@ class Assembler:
                 return
             labels = [k for k in cols if k.startswith("layout.dim[") and k.endswith("].label")]
             names = [cols[k].item(0) for k in labels] if len(labels) == data.shape[1] else []
-            columns = tuple(names) if names and len(set(names)) == len(names) else tuple(
-                f"data[{i}]" for i in range(data.shape[1])
+            columns = (
+                tuple(names)
+                if names and len(set(names)) == len(names)
+                else tuple(f"data[{i}]" for i in range(data.shape[1]))
             )
             units, values = ("",) * len(columns), data.astype(np.float64)
         else:
@@ -207,8 +217,11 @@ class Assembler:
             joint_names.append(col.item(0))
         frame = rule.frame if rule and rule.frame is not None else self._frame(cols, conn.topic)
         stamp = m.stamp_ns(cols)
-        for field_name, suffix, unit in (("position", "", "rad"), ("velocity", "/velocity", "rad/s"),
-                                         ("effort", "/effort", "N·m")):
+        for field_name, suffix, unit in (
+            ("position", "", "rad"),
+            ("velocity", "/velocity", "rad/s"),
+            ("effort", "/effort", "N·m"),
+        ):
             values = cols.get(field_name)
             if not isinstance(values, np.ndarray) or values.shape[1] == 0 or values.shape[1] != n_joints:
                 continue
@@ -276,32 +289,54 @@ class Assembler:
             d = described.get(name)
             if d is not None:
                 # our own writer said what ROS types cannot: the original names and units
-                stream = Stream(d.get("name", name), stream.t_ns, stream.values, tuple(d["columns"]),
-                                tuple(d["units"]), d.get("frame", stream.frame))
+                stream = Stream(
+                    d.get("name", name),
+                    stream.t_ns,
+                    stream.values,
+                    tuple(d["columns"]),
+                    tuple(d["units"]),
+                    d.get("frame", stream.frame),
+                )
             streams.append(stream)
+        for name, d in described.items():
+            if d.get("name", name) not in {s.name for s in streams}:
+                # a stream with no samples has no messages, only its description
+                k = len(d["columns"])
+                streams.append(
+                    Stream(
+                        d.get("name", name),
+                        np.empty(0, np.int64),
+                        np.empty((0, k)),
+                        tuple(d["columns"]),
+                        tuple(d["units"]),
+                        d.get("frame", ""),
+                    )
+                )
         # the container reader may have added warnings (salvage) while the batches were read
-        warnings = list(self.raw.warnings) + self.warnings
-        if warnings:
-            meta["warnings"] = list(meta.get("warnings", [])) + warnings
+        warnings = list(dict.fromkeys(list(self.raw.warnings) + self.warnings))
         if not self.meta_payloads:
             # a foreign file: say where the log came from. Our own files carry their metadata,
             # the original source included, so that read(write(log)) == log.
             meta.setdefault("source", self.raw.path)
             if self.spec.source:
                 meta.setdefault("mapping", self.spec.source)
-        return Log.from_streams(streams, events, segments, meta)
+        return Log.from_streams(streams, events, segments, meta, warnings)
 
     def _stream(self, name: str, acc: _Acc) -> Stream | None:
         log_time = np.concatenate([p.log_time for p in acc.pieces])
         values = np.concatenate([p.values for p in acc.pieces])
-        use_header = self.spec.time_source(acc.rule) == "header" and all(p.stamp is not None for p in acc.pieces)
+        use_header = self.spec.time_source(acc.rule) == "header" and all(
+            p.stamp is not None for p in acc.pieces
+        )
         stamp = np.concatenate([p.stamp for p in acc.pieces]) if use_header else None
         acc.pieces.clear()
         if log_time.size > 1 and np.any(np.diff(log_time) < 0):
             order = np.argsort(log_time, kind="stable")
             log_time, values = log_time[order], values[order]
             stamp = stamp[order] if stamp is not None else None
-            self.warn_once(f"order:{name}", f"{name}: messages were stored out of time order; ordered by log time")
+            self.warn_once(
+                f"order:{name}", f"{name}: messages were stored out of time order; ordered by log time"
+            )
         t = stamp if stamp is not None else log_time
         offset = self.spec.offset_ns(acc.rule)
         if offset:
@@ -319,7 +354,9 @@ class Assembler:
         dup = int(np.count_nonzero(dt == 0))
         if back:
             i = int(np.flatnonzero(dt < 0)[0]) + 1
-            self.warnings.append(f"{name}: {back} {what} go backwards (first at sample {i}); kept as recorded")
+            self.warnings.append(
+                f"{name}: {back} {what} go backwards (first at sample {i}); kept as recorded"
+            )
         if dup:
             self.warnings.append(f"{name}: {dup} duplicate {what}")
         pos = dt[dt > 0]
@@ -334,7 +371,9 @@ class Assembler:
                 )
 
 
-def assemble(raw: RawLog, mapping: MappingSpec | None = None, batches: Iterable[RawBatch] | None = None) -> Log:
+def assemble(
+    raw: RawLog, mapping: MappingSpec | None = None, batches: Iterable[RawBatch] | None = None
+) -> Log:
     """Decode and map every batch of ``raw`` into a ``Log``."""
     asm = Assembler(raw, mapping)
     for batch in raw.batches if batches is None else batches:
@@ -345,7 +384,11 @@ def assemble(raw: RawLog, mapping: MappingSpec | None = None, batches: Iterable[
 def topic_table(asm: Assembler) -> list[dict]:
     """Per topic: type, message count and the streams it became (for ``replay inspect``)."""
     return [
-        {"topic": t.topic, "type": t.msgtype, "count": t.count, "stream": sorted(t.streams)[0] if t.streams else None}
+        {
+            "topic": t.topic,
+            "type": t.msgtype,
+            "count": t.count,
+            "stream": sorted(t.streams)[0] if t.streams else None,
+        }
         for t in sorted(asm.topics.values(), key=lambda t: t.topic)
     ]
-

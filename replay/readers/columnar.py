@@ -123,7 +123,9 @@ class _StrLeaf:
 class _Walker:
     """One pass over a type's fields, tracking each message's read position."""
 
-    def __init__(self, typestore: Typestore, fmt: str, buf: np.ndarray, origin: np.ndarray, limit: np.ndarray):
+    def __init__(
+        self, typestore: Typestore, fmt: str, buf: np.ndarray, origin: np.ndarray, limit: np.ndarray
+    ):
         self.defs = typestore.fielddefs
         self.cdr = fmt == "cdr"
         self.buf = buf

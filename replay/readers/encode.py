@@ -103,7 +103,9 @@ def _header(typestore: Typestore, t: int, frame: str):
     T = typestore.types
     sec, nsec = divmod(int(t), 1_000_000_000)
     if "seq" in dict(typestore.fielddefs["std_msgs/msg/Header"][1]):
-        return T["std_msgs/msg/Header"](seq=0, stamp=T["builtin_interfaces/msg/Time"](sec, nsec), frame_id=frame)
+        return T["std_msgs/msg/Header"](
+            seq=0, stamp=T["builtin_interfaces/msg/Time"](sec, nsec), frame_id=frame
+        )
     return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec, nsec), frame_id=frame)
 
 
@@ -112,14 +114,18 @@ def encode_stream(stream: Stream, typestore: Typestore, fmt: str) -> Topic:
     msgtype = msgtype_for(stream)
     topic = "/" + stream.name
     if msgtype in STAMPED_TYPES.values():
-        return Topic(topic, msgtype, stream.t_ns, encode_stamped(stream.t_ns, stream.frame, stream.values, fmt))
+        return Topic(
+            topic, msgtype, stream.t_ns, encode_stamped(stream.t_ns, stream.frame, stream.values, fmt)
+        )
     T = typestore.types
     ser = _serialiser(typestore, fmt)
     payloads = []
     if msgtype == JOINT_STATE:
         empty = np.empty(0, dtype=np.float64)
         for t, row in zip(stream.t_ns, stream.values, strict=True):
-            msg = T[JOINT_STATE](_header(typestore, t, stream.frame), list(stream.columns), row.copy(), empty, empty)
+            msg = T[JOINT_STATE](
+                _header(typestore, t, stream.frame), list(stream.columns), row.copy(), empty, empty
+            )
             payloads.append(bytes(ser(msg, JOINT_STATE)))
     else:
         dims = [T["std_msgs/msg/MultiArrayDimension"](c, 1, 1) for c in stream.columns]
@@ -149,7 +155,9 @@ def meta_topic(log: Log, typestore: Typestore, fmt: str, start_ns: int | None = 
     """The one message on ``/hrc_replay/log``, stamped at the log's start time."""
     msg = typestore.types[STRING](meta_json(log))
     t0 = max((log.start_ns if start_ns is None else start_ns) or 0, 0)
-    return Topic(META_TOPIC, STRING, np.array([t0], dtype=np.int64), [bytes(_serialiser(typestore, fmt)(msg, STRING))])
+    return Topic(
+        META_TOPIC, STRING, np.array([t0], dtype=np.int64), [bytes(_serialiser(typestore, fmt)(msg, STRING))]
+    )
 
 
 def encode_log(log: Log, typestore: Typestore, fmt: str) -> Iterator[Topic]:

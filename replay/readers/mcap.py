@@ -14,6 +14,7 @@ record where it was found.
 
 from __future__ import annotations
 
+import io
 import struct
 import zlib
 from collections.abc import Iterator
@@ -112,7 +113,7 @@ class _McapFile:
         self.salvage = salvage
         self.time_range = time_range
         self.size = path.stat().st_size
-        self.f = open(path, "rb")  # noqa: SIM115 - closed when the batch generator ends
+        self.f: io.BufferedReader  # open only while the summary or the data section is read
         self.types = TypeCollector(ros1=False)
         self.schemas: dict[int, tuple[str, str, str]] = {}
         self.connections: dict[int, Connection] = {}
@@ -134,7 +135,8 @@ class _McapFile:
         if pos + 9 + length > self.size:
             raise Damaged(
                 f"byte {pos}",
-                f"record of {length} bytes runs past the end of the file at byte {self.size} (truncated file?)",
+                f"record of {length} bytes runs past the end of the file at byte {self.size} "
+                "(truncated file?)",
             )
         return op, length
 
@@ -155,13 +157,19 @@ class _McapFile:
         cid, sid = b.u16(), b.u16()
         topic, msg_enc = b.string(), b.string()
         name = self.schemas.get(sid, ("", "", ""))[0]
-        self.connections[cid] = Connection(cid, topic, ros2_name(name) if name else "", _ENCODINGS.get(msg_enc, ""))
+        self.connections[cid] = Connection(
+            cid, topic, ros2_name(name) if name else "", _ENCODINGS.get(msg_enc, "")
+        )
         self.channel_schema[cid] = sid
 
     # -- summary ---------------------------------------------------------------------
     def read_summary(self) -> None:
         if self.size < len(MAGIC) * 2 + 29:
             return
+        with open(self.path, "rb") as self.f:
+            self._summary()
+
+    def _summary(self) -> None:
         self.f.seek(self.size - len(MAGIC) - 29)
         tail = self.f.read(29 + len(MAGIC))
         if tail[-8:] != MAGIC or tail[0] != OP_FOOTER:
@@ -196,14 +204,13 @@ class _McapFile:
 
     # -- data section ----------------------------------------------------------------
     def batches(self) -> Iterator[RawBatch]:
-        try:
-            yield from self._walk()
-        except Damaged as exc:
-            if not self.salvage:
-                raise LogReadError(self.path, exc.place, exc.problem) from None
-            self.warnings.append(f"{exc.place}: {exc.problem}; dropped everything from there on")
-        finally:
-            self.f.close()
+        with open(self.path, "rb") as self.f:
+            try:
+                yield from self._walk()
+            except Damaged as exc:
+                if not self.salvage:
+                    raise LogReadError(self.path, exc.place, exc.problem) from None
+                self.warnings.append(f"{exc.place}: {exc.problem}; dropped everything from there on")
 
     def _walk(self) -> Iterator[RawBatch]:
         pos = len(MAGIC)
@@ -311,7 +318,9 @@ class _McapFile:
                 lst = found.get(cid)
                 if lst is None:
                     if cid not in self.connections:
-                        raise Damaged(f"{place}, byte {pos} of its records", f"message on undeclared channel {cid}")
+                        raise Damaged(
+                            f"{place}, byte {pos} of its records", f"message on undeclared channel {cid}"
+                        )
                     lst = found[cid] = []
                 lst.append(pos)
             elif op == OP_SCHEMA:
@@ -364,4 +373,3 @@ def read_mcap(path: str | Path, salvage: bool = False, time_range: tuple[int, in
 
     raw.batches = run()
     return raw
-

@@ -227,7 +227,7 @@ class _Bag:
 
     def open(self) -> None:
         try:
-            f = open(self.path, "rb")  # noqa: SIM115 - closed below; the walk opens its own
+            f = open(self.path, "rb")  # closed below; the walk opens the file again
         except FileNotFoundError:
             raise LogReadError(self.path, "", "no such file") from None
         except IsADirectoryError:
@@ -245,7 +245,7 @@ class _Bag:
                 self._read_bag_header(f)
             except Damaged as d:
                 raise LogReadError(self.path, d.place, d.problem) from None
-            if self.first_record < self.index_pos < self.size:
+            if self.first_record <= self.index_pos < self.size:
                 self._read_index(f)
         self.log.batches = self._batches()
 

@@ -39,7 +39,9 @@ def _metadata(path: Path) -> dict[str, Any]:
         raise LogReadError(meta_path, "", f"not a rosbag2 metadata file: {exc}") from None
     version = info.get("version")
     if version not in SUPPORTED_VERSIONS:
-        raise LogReadError(meta_path, "version", f"metadata version {version!r} is not supported (1 to 9 are)")
+        raise LogReadError(
+            meta_path, "version", f"metadata version {version!r} is not supported (1 to 9 are)"
+        )
     return info
 
 
@@ -57,7 +59,9 @@ def read_rosbag2(path: str | Path, salvage: bool = False) -> RawLog:
         raise LogReadError(meta_path, "storage_identifier", f"storage {storage!r} is not supported")
     if info.get("compression_format") or info.get("compression_mode"):
         raise LogReadError(
-            meta_path, "compression_format", f"compressed bags ({info.get('compression_format')}) are not supported"
+            meta_path,
+            "compression_format",
+            f"compressed bags ({info.get('compression_format')}) are not supported",
         )
     warnings: list[str] = []
     connections: dict[int, Connection] = {}
@@ -119,7 +123,9 @@ def _mcap_batches(f: Path, by_topic, types: TypeCollector, raw: RawLog, salvage:
     raw.warnings.extend(f"{f.name}: {w}" for w in inner.warnings)
 
 
-def _sqlite_batches(f: Path, by_topic, types: TypeCollector, raw: RawLog, salvage: bool) -> Iterator[RawBatch]:
+def _sqlite_batches(
+    f: Path, by_topic, types: TypeCollector, raw: RawLog, salvage: bool
+) -> Iterator[RawBatch]:
     try:
         db = sqlite3.connect(f"file:{f}?mode=ro&immutable=1", uri=True)
         tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}

@@ -8,14 +8,15 @@ Time
     The time column is the one named by the mapping's ``[table] time_column`` (in its
     ``time_unit``), else the first of these present (names compared case-insensitively):
     ``t_ns`` (ns), ``time``, ``t``, ``timestamp``, ``time_s`` (s), ``time_ms`` (ms),
-    ``time_us`` (us). Without one, the ``rate_hz`` argument or ``[table] rate_hz`` gives
-    samples at that rate from t = 0 (sample i at ``round(i * 1e9 / rate_hz)`` ns). Times
-    become int64 nanoseconds exactly: decimal text (CSV) is converted digit by digit, so
-    ``1700000000.123456789`` s is 1700000000123456789 ns (finer than 1 ns rounds half to
-    even); binary floats (a Parquet double column) become ``round(t * 1e9)`` for seconds,
-    which is exact to the ns only up to about 52 days of log time; integers are scaled
-    exactly; ISO 8601 date-times (CSV text without a zone is taken as UTC) and Parquet
-    timestamp columns become ns since the Unix epoch, whatever the time unit says.
+    ``time_us`` (us). Without one, the ``rate_hz`` argument (else ``[table] rate_hz``)
+    gives samples at that rate from t = 0 (sample i at ``round(i * 1e9 / rate_hz)`` ns);
+    with one, a rate is not used. Times become int64 nanoseconds exactly: decimal text
+    (CSV) is converted digit by digit, so ``1700000000.123456789`` s is
+    1700000000123456789 ns (finer than 1 ns rounds half to even); binary floats (a Parquet
+    double column) become ``round(t * 1e9)`` for seconds, which is exact to the ns only up
+    to about 52 days of log time; integers are scaled exactly; ISO 8601 date-times (CSV
+    text without a zone is taken as UTC) and Parquet timestamp columns become ns since the
+    Unix epoch, whatever the time unit says.
 
 Streams, in this order of precedence (each column goes to one stream at most):
 
@@ -36,10 +37,11 @@ Streams, in this order of precedence (each column goes to one stream at most):
 4. Every other numeric column becomes a one-column stream under its own name. A column
    whose first non-empty cell is not a number is text: it is skipped, with a warning.
 
-Streams whose columns are exactly the wrench, pose or twist columns get the canonical SI
-units unless the mapping says otherwise. Metadata gets ``source`` (the path as given),
-``mapping`` (the mapping file, if any) and, if anything was skipped or dropped,
-``warnings`` (a list of sentences; use ``log.metadata.get("warnings", [])``).
+Header names are stripped of surrounding spaces; columns without a name (the index column
+pandas writes) are skipped, with a warning. Streams whose columns are exactly the wrench,
+pose or twist columns get the canonical SI units unless the mapping says otherwise.
+Metadata gets ``source`` (the path as given) and ``mapping`` (the mapping file, if any);
+whatever was skipped or dropped is listed in ``Log.warnings``.
 
 Empty cells
     Empty cells and the usual missing-value tokens (``NaN``, ``NA``, ``N/A``, ``null``, ...)
@@ -54,7 +56,7 @@ Errors
     are not counted); in a Parquet file, which has no header row, the first row is row 1.
     A CSV row with the wrong number of fields is reported the same way. With
     ``salvage=True`` every row before the first bad one is kept and the log returned, with
-    what was dropped in ``metadata["warnings"]``; for a Parquet file, the row groups before
+    what was dropped in ``Log.warnings``; for a Parquet file, the row groups before
     a damaged one. A truncated Parquet file has lost its footer, the index of everything in
     it, and cannot be salvaged: the error's place is ``footer`` (or the byte offset
     pyarrow names).
@@ -70,7 +72,8 @@ Parquet as written by ``write_parquet`` (lossless)
     stored one: ``source`` then is the provenance written with the log, not the Parquet
     path. Event data must be plain JSON data (lists, not tuples; string keys) to compare
     equal after the trip. The same log gives a byte-identical file (for one pyarrow
-    version, which the file names in ``created_by``).
+    version, which the file names in ``created_by``). A mapping does not apply to such a
+    file: its streams are already canonical.
 
 CSV as written by ``write_csv`` (for spreadsheets)
     One wide table: ``t_ns`` and one column ``<stream>:<column>`` per stream column, one row
@@ -128,14 +131,25 @@ LAYOUT = "hrc-replay/long"
 LAYOUT_VERSION = 1
 
 #: Conventional time column names (compared lower-case), in order of preference, and their units.
-TIME_COLUMNS = {"t_ns": "ns", "time": "s", "t": "s", "timestamp": "s", "time_s": "s", "time_ms": "ms",
-                "time_us": "us"}
+TIME_COLUMNS = {
+    "t_ns": "ns",
+    "time": "s",
+    "t": "s",
+    "timestamp": "s",
+    "time_s": "s",
+    "time_ms": "ms",
+    "time_us": "us",
+}
 
 #: Stream kinds recognised from column names: canonical columns, their units, and for each
 #: canonical column the names it may have in a table (lower-case, first preferred).
 _KINDS: tuple[tuple[str, tuple[str, ...], tuple[str, ...], tuple[tuple[str, ...], ...]], ...] = (
-    ("wrench", WRENCH_COLUMNS, WRENCH_UNITS,
-     (("fx",), ("fy",), ("fz",), ("tx", "mx"), ("ty", "my"), ("tz", "mz"))),
+    (
+        "wrench",
+        WRENCH_COLUMNS,
+        WRENCH_UNITS,
+        (("fx",), ("fy",), ("fz",), ("tx", "mx"), ("ty", "my"), ("tz", "mz")),
+    ),
     ("pose", POSE_COLUMNS, POSE_UNITS, tuple((c,) for c in POSE_COLUMNS)),
     ("twist", TWIST_COLUMNS, TWIST_UNITS, tuple((c,) for c in TWIST_COLUMNS)),
 )
@@ -165,7 +179,7 @@ def read_table(
     mapping's ``[table] rate_hz``) times a table that has no time column. Errors are
     ``LogReadError``; a bad cell is placed as ``row R, column C`` with the header as row 1,
     so the first data row of a CSV is row 2. ``salvage=True`` keeps the rows before the
-    first bad one and lists what was dropped in ``metadata["warnings"]``.
+    first bad one and lists what was dropped in ``Log.warnings``.
     """
     p = Path(path)
     if not p.exists():
@@ -178,6 +192,7 @@ def read_table(
         raise LogReadError(path, "", "file is empty")
 
     warnings: list[str] = []
+    malformed: _Bad | None = None
     if head == PARQUET_MAGIC:
         pf = _open_parquet(p, path)
         table = _read_row_groups(pf, path, salvage, warnings)
@@ -186,18 +201,20 @@ def read_table(
             return _log_from_long_table(table, stored, pf.metadata.num_rows, path, warnings)
         first_row = 1
     else:
-        table = _read_csv(p, path, salvage, warnings)
+        table, malformed = _read_csv(p, path)
         first_row = 2  # the header is row 1
-    return _log_from_wide_table(table, path, mapping, rate_hz, salvage, warnings, first_row)
+    return _log_from_wide_table(table, malformed, path, mapping, rate_hz, salvage, warnings, first_row)
 
 
 @dataclass(frozen=True)
 class _Bad:
-    """The first cell of a column that cannot be read, as a 0-based data row index."""
+    """The first cell of a column that cannot be read (or the first malformed row), at a
+    0-based data row index."""
 
     row: int
     value: Any
     problem: str
+    skipped: int = 0  # malformed rows pyarrow left out of the table, from ``row`` on
 
 
 @dataclass
@@ -213,16 +230,16 @@ class _Group:
     offset_ns: int = 0
 
 
-def _read_csv(p: Path, path: str | Path, salvage: bool, warnings: list[str]) -> pa.Table:
+def _read_csv(p: Path, path: str | Path) -> tuple[pa.Table, _Bad | None]:
+    """All columns as text, and the first row whose number of fields is wrong (left out of
+    the table, as are any later ones)."""
     try:
         # the header first, so that every column can be read as text: numbers are then parsed
         # by us, which lets a bad cell be found and times be converted from their digits
         skip_all = pacsv.ParseOptions(invalid_row_handler=lambda row: "skip")
         with pacsv.open_csv(p, parse_options=skip_all) as reader:
             names = reader.schema.names
-        convert = pacsv.ConvertOptions(
-            column_types={n: pa.string() for n in names}, strings_can_be_null=True
-        )
+        convert = pacsv.ConvertOptions(column_types={n: pa.string() for n in names}, strings_can_be_null=True)
         invalid: list[Any] = []
 
         def note(row: Any) -> str:
@@ -235,24 +252,21 @@ def _read_csv(p: Path, path: str | Path, salvage: bool, warnings: list[str]) -> 
             # pyarrow only numbers the rows it rejects when it reads on one thread
             invalid.clear()
             table = pacsv.read_csv(
-                p, read_options=pacsv.ReadOptions(use_threads=False), parse_options=parse,
+                p,
+                read_options=pacsv.ReadOptions(use_threads=False),
+                parse_options=parse,
                 convert_options=convert,
             )
     except pa.ArrowInvalid as exc:
         if "Empty CSV file" in str(exc):
             raise LogReadError(path, "", "no header row (the file holds no text)") from None
         raise LogReadError(path, "", f"cannot be read as CSV: {exc}") from None
-    if invalid:
-        first = invalid[0]
-        place = f"row {first.number}"
-        problem = f"{first.actual_columns} fields where the header has {first.expected_columns}"
-        if not salvage:
-            raise LogReadError(path, place, problem)
-        keep = first.number - 2  # rows are numbered from the header, row 1
-        dropped = table.num_rows - keep + len(invalid)
-        warnings.append(f"{place}: {problem}; kept the {keep} rows before it, dropped {dropped}")
-        table = table.slice(0, keep)
-    return table
+    if not invalid:
+        return table, None
+    first = invalid[0]
+    problem = f"{first.actual_columns} fields where the header has {first.expected_columns}"
+    # rows are numbered from the header, row 1; the rows before this one are all in the table
+    return table, _Bad(first.number - 2, None, problem, skipped=len(invalid))
 
 
 def _open_parquet(p: Path, path: str | Path) -> pq.ParquetFile:
@@ -279,8 +293,8 @@ def _read_row_groups(pf: pq.ParquetFile, path: str | Path, salvage: bool, warnin
                 raise LogReadError(path, place, f"damaged Parquet data: {exc}") from None
             kept = sum(t.num_rows for t in parts)
             warnings.append(
-                f"{place}: damaged Parquet data ({exc}); kept the {kept} rows before it, "
-                f"dropped {pf.metadata.num_rows - kept}"
+                f"{place}: damaged Parquet data ({exc}); kept {kept} rows, "
+                f"dropped {pf.metadata.num_rows - kept} from there on"
             )
             break
     if not parts:
@@ -321,13 +335,12 @@ def _log_from_long_table(
         segments = [Segment.from_json(g) for g in info["segments"]]
     except (KeyError, TypeError, ValueError) as exc:
         raise LogReadError(path, f"key-value metadata {METADATA_KEY!r}", f"not readable: {exc}") from None
-    if warnings:
-        metadata["warnings"] = [*metadata.get("warnings", []), *warnings]
-    return Log.from_streams(streams, events, segments, metadata)
+    return Log.from_streams(streams, events, segments, metadata, warnings)
 
 
 def _log_from_wide_table(
     table: pa.Table,
+    malformed: _Bad | None,
     path: str | Path,
     mapping: MappingSpec | None,
     rate_hz: float | None,
@@ -335,6 +348,8 @@ def _log_from_wide_table(
     warnings: list[str],
     first_row: int,
 ) -> Log:
+    # "time, Fx, Fy" as spreadsheets write it: the names are what is between the spaces
+    table = table.rename_columns([n.strip() for n in table.column_names])
     names = [n for n in table.column_names if not n.startswith("__index_level_")]  # pandas' index
     seen: set[str] = set()
     for n in names:
@@ -353,7 +368,8 @@ def _log_from_wide_table(
         rate = rate_hz if rate_hz is not None else (mapping.table.rate_hz if mapping else None)
         if rate is None:
             raise LogReadError(
-                path, "header",
+                path,
+                "header",
                 f"no time column ({', '.join(TIME_COLUMNS)}) and no rate given (rate_hz or [table] rate_hz)",
             )
         if not rate > 0:
@@ -370,6 +386,9 @@ def _log_from_wide_table(
     # every column a stream reads, with its first unreadable cell
     values: dict[str, np.ndarray] = {}
     bads: list[tuple[int, int, str, _Bad]] = []  # (row, column position, column, what)
+    if malformed is not None:
+        # position -1: the malformed row is not in the table, so it comes before the row now at its index
+        bads.append((malformed.row, -1, "", malformed))
     if t_bad is not None:
         bads.append((t_bad.row, names.index(time_name), str(time_name), t_bad))
     for name in [s for g in groups for s in g.sources]:
@@ -390,10 +409,11 @@ def _log_from_wide_table(
     n_rows = table.num_rows
     if bads:
         row, _, column, bad = min(bads, key=lambda b: (b[0], b[1]))
-        place = f"row {row + first_row}, column {column}"
+        place = f"row {row + first_row}, column {column}" if column else f"row {row + first_row}"
         if not salvage:
             raise LogReadError(path, place, bad.problem)
-        warnings.append(f"{place}: {bad.problem}; kept the {row} rows before it, dropped {n_rows - row}")
+        dropped = n_rows - row + (malformed.skipped if malformed else 0)
+        warnings.append(f"{place}: {bad.problem}; kept {row} rows, dropped {dropped} from there on")
         n_rows = row
 
     streams: dict[str, Stream] = {}
@@ -416,9 +436,7 @@ def _log_from_wide_table(
     metadata: dict[str, Any] = {"source": str(path)}
     if mapping is not None and mapping.source:
         metadata["mapping"] = mapping.source
-    if warnings:
-        metadata["warnings"] = warnings
-    return Log(streams, metadata=metadata)
+    return Log(streams, metadata=metadata, warnings=tuple(warnings))
 
 
 def _match(names: list[str], wanted: str) -> str | None:
@@ -471,8 +489,15 @@ def _mapped_groups(
             )
         columns, units = _rule_columns(rule)
         groups.append(
-            _Group(rule.name, sources, columns, tuple(rule.units) or units, rule.frame or "", rule.scale,
-                   mapping.offset_ns(rule))
+            _Group(
+                rule.name,
+                sources,
+                columns,
+                tuple(rule.units) or units,
+                rule.frame or "",
+                rule.scale,
+                mapping.offset_ns(rule),
+            )
         )
     return groups
 
@@ -606,7 +631,7 @@ def _scale_ints(v: np.ndarray, factor: int, bad: _Bad | None) -> tuple[np.ndarra
     if wrong.any():
         i = int(np.argmax(wrong))
         if bad is None or i < bad.row:
-            bad = _Bad(i, int(v[i]), _out_of_range(v[i]))
+            bad = _Bad(i, int(v[i]), _out_of_range(int(v[i])))
         v = np.where(wrong, 0, v)
     return v.astype(np.int64) * np.int64(factor), bad
 
@@ -652,8 +677,11 @@ def _decimal_cells_to_ns(cells: list[str | None], factor: int) -> tuple[np.ndarr
         if cell is None or cell.strip() in _MISSING:
             return out, _Bad(i, cell, "no time")
         try:
-            ns = int(_DECIMAL.multiply(_DECIMAL.create_decimal(cell.strip()), factor).to_integral_value(
-                rounding=ROUND_HALF_EVEN, context=_DECIMAL))
+            ns = int(
+                _DECIMAL.multiply(_DECIMAL.create_decimal(cell.strip()), factor).to_integral_value(
+                    rounding=ROUND_HALF_EVEN, context=_DECIMAL
+                )
+            )
         except (InvalidOperation, ValueError, OverflowError):
             return out, _Bad(i, cell, f"not a time: {cell!r}")
         if not _INT64_MIN <= ns <= _INT64_MAX:
@@ -678,8 +706,13 @@ def write_parquet(log: Log, path: str | Path) -> None:
         "layout": LAYOUT,
         "version": LAYOUT_VERSION,
         "streams": [
-            {"name": s.name, "columns": list(s.columns), "units": list(s.units), "frame": s.frame,
-             "rows": len(s)}
+            {
+                "name": s.name,
+                "columns": list(s.columns),
+                "units": list(s.units),
+                "frame": s.frame,
+                "rows": len(s),
+            }
             for s in streams
         ],
         "events": [e.to_json() for e in log.events],
@@ -721,24 +754,26 @@ def write_csv(log: Log, path: str | Path) -> None:
         for c in s.columns:
             if ":" in c:
                 raise ValueError(f"stream {s.name!r}: column {c!r} has a ':', which CSV headers cannot hold")
-    # a row per (time, k), k counting the earlier samples of one stream at that same time, so
-    # that repeated timestamps get rows of their own instead of overwriting each other
-    keyed = []
+    # One row per distinct time, or more where a stream has several samples at one time: a
+    # time gets as many rows as the stream with most samples there, and the k-th sample of a
+    # stream at that time goes to the k-th of them, so nothing overwrites anything.
+    sorted_streams = []
     for s in streams:
         order = np.argsort(s.t_ns, kind="stable")
-        t = s.t_ns[order]
-        k = np.arange(len(t)) - np.searchsorted(t, t, side="left")
-        keyed.append((s, order, t, k))
-    if keyed:
-        keys = np.unique(np.column_stack([_concat([t for _, _, t, _ in keyed], np.int64),
-                                          _concat([k for _, _, _, k in keyed], np.int64)]), axis=0)
-    else:
-        keys = np.empty((0, 2), dtype=np.int64)
-    row_t = keys[:, 0]
+        sorted_streams.append((s, order, s.t_ns[order]))
+    times = np.unique(_concat([t for _, _, t in sorted_streams], np.int64))
+    rows_per_time = np.ones(len(times), dtype=np.int64)
+    placed = []
+    for s, order, t in sorted_streams:
+        at = np.searchsorted(times, t)
+        k = np.arange(len(t)) - np.searchsorted(t, t, side="left")  # earlier samples at the same time
+        np.maximum.at(rows_per_time, at, k + 1)
+        placed.append((s, order, at, k))
+    first_row = np.concatenate([[0], np.cumsum(rows_per_time)[:-1]]).astype(np.int64)
+    row_t = np.repeat(times, rows_per_time)
     columns: dict[str, pa.Array] = {"t_ns": pa.array(row_t, pa.int64())}
-    for s, order, t, k in keyed:
-        # the rows of one time are k = 0, 1, ... in turn, so a sample's row is first-of-its-time + k
-        rows = np.searchsorted(row_t, t, side="left") + k
+    for s, order, at, k in placed:
+        rows = first_row[at] + k
         absent = np.ones(len(row_t), dtype=bool)
         absent[rows] = False
         for j, c in enumerate(s.columns):
@@ -758,7 +793,9 @@ def _concat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
 
 
 def _write_atomically(target: Path, write: Callable[[Path], None]) -> None:
-    """Write through a temporary file beside ``target`` and rename it into place."""
+    """Write through a temporary file beside ``target`` and rename it into place (creating
+    the directory, as the other writers do)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}.tmp")
     # created here with mode 0o666 so that the umask applies as it would to the file itself
     os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))

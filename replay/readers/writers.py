@@ -42,6 +42,7 @@ def _atomic(target: Path, directory: bool = False):
 
 def _in_time_order(topics: list[Topic]):
     """(log time, topic index, payload) over all topics, merged by time (stable by topic)."""
+
     def one(i: int, t: Topic):
         return ((int(ts), i, p) for ts, p in zip(t.t_ns, t.payloads, strict=True))
 
@@ -96,7 +97,9 @@ class McapWriter:
         whole = self._header.replace(streams={k: s.between(0, 0) for k, s in self._streams.items()})
         meta = meta_topic(whole, self.typestore, "cdr", start_ns=self._start)
         ch = self._channel(meta.topic, meta.msgtype)
-        self._w.add_message(ch, log_time=int(meta.t_ns[0]), data=meta.payloads[0], publish_time=int(meta.t_ns[0]))
+        self._w.add_message(
+            ch, log_time=int(meta.t_ns[0]), data=meta.payloads[0], publish_time=int(meta.t_ns[0])
+        )
         self._w.finish()
         self._file.close()
         self._atomic.__exit__(None, None, None)

@@ -1,0 +1,36 @@
+# hrc-replay: `make demo` and `make test` do all the set-up on a fresh machine.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test bench lint fixtures clean
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
+		{ echo "hrc-replay needs Python 3.11 or newer ($(PYTHON) is older)"; exit 1; }
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/replay demo --out demo-out
+
+# pytest exits 5 when it collected no test: that is a failure here, never a silent pass
+test: $(STAMP)
+	@$(PY) -m pytest -q; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "error: pytest collected no tests" >&2; exit 1; fi; exit $$rc
+
+bench: $(STAMP)
+	$(VENV)/bin/replay bench --out benchmarks/latest.json
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check replay tests
+	$(VENV)/bin/ruff format --check replay tests
+
+fixtures: $(STAMP)
+	$(PY) -m replay.synthetic fixtures
+
+clean:
+	rm -rf $(VENV) demo-out .pytest_cache .ruff_cache
