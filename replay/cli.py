@@ -174,11 +174,118 @@ def bench(
 def demo(
     out: Annotated[Path, typer.Option(help="Directory for everything the demo writes.")] = Path("demo-out"),
 ) -> None:
-    """The main job on the bundled fixtures: read each, convert it to every format, inspect each."""
+    """The main job on the bundled fixtures: replay the baseline pipelines, tables, report, .rrd files."""
     from .demo import run_demo
 
     for line in run_demo(out):
         print(line)
+
+
+@app.command()
+@friendly
+def synth(
+    scenario: Annotated[
+        str, typer.Argument(help="Scenario name (see the list in --help of `replay synth`).")
+    ],
+    out: Annotated[Path, typer.Option(help="Directory for the logs (one per trial).")],
+    participants: Annotated[int, typer.Option(help="Synthetic participants, numbered from 1.")] = 1,
+    trials: Annotated[int, typer.Option(help="Trials per participant.")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed; the same seed gives the same bytes.")] = 0,
+    fmt: Annotated[str, typer.Option("--format", help="mcap, ros1, ros2 or parquet.")] = "mcap",
+    condition: Annotated[str, typer.Option(help="Condition name stored in each log's metadata.")] = "",
+) -> None:
+    """Synthesise logs of a scenario (scenarios: reaching)."""
+    from rich.progress import track
+
+    from .readers.writers import FORMATS, write_log
+    from .scenarios import synthesize_logs
+
+    if fmt not in FORMATS:
+        raise ValueError(f"--format must be one of {', '.join(FORMATS)}, not {fmt!r}")
+    suffix = {"mcap": ".mcap", "ros1": ".bag", "ros2": "", "parquet": ".parquet"}[fmt]
+    logs = synthesize_logs(scenario, participants, trials, seed, condition)
+    n = 0
+    for log in track(
+        logs, total=participants * trials, description="synthesising", console=err, transient=True
+    ):
+        write_log(log, out / f"{log.metadata['log_id']}{suffix}", fmt)
+        n += 1
+    err.print(f"wrote {n} {scenario} logs to {out}", markup=False)
+
+
+@app.command("pipelines")
+def list_pipelines(
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """The registered pipelines, with the streams each reads and its parameters."""
+    from .pipelines import pipelines
+
+    rows = [
+        {"name": e.name, "inputs": list(e.inputs), "params": e.params(), "summary": e.summary}
+        for e in pipelines().values()
+    ]
+    if json_out:
+        print(json.dumps(rows, indent=2))
+        return
+    from rich.table import Table
+
+    t = Table("pipeline", "reads", "parameters", "what it does")
+    for r in rows:
+        t.add_row(
+            r["name"],
+            " ".join(r["inputs"]),
+            " ".join(f"{k}={v}" for k, v in r["params"].items()),
+            r["summary"],
+        )
+    Console().print(t)
+
+
+@app.command()
+@friendly
+def run(
+    log: PathArg,
+    pipeline: Annotated[str, typer.Option("--pipeline", "-p", help="A name from `replay pipelines`.")],
+    out: Annotated[Path, typer.Option(help="Directory for outputs.parquet and manifest.json.")],
+    seed: Annotated[int, typer.Option(help="Seed of the run's random generator.")] = 0,
+    rate: Annotated[float, typer.Option(help="Tick rate of the virtual clock (Hz).")] = 100.0,
+    mapping: MappingOpt = None,
+) -> None:
+    """Replay a log through a pipeline (open loop) and save the run with its manifest."""
+    from .engine import run_open_loop
+    from .pipelines import make_pipeline
+    from .readers import open_log
+    from .run import save_run
+
+    pipe = make_pipeline(pipeline)
+    data = open_log(log, mapping=mapping)
+    result = run_open_loop(data, pipe, rate_hz=rate, seed=seed)
+    manifest = save_run(result, out, inputs=[log] + ([mapping] if mapping else []))
+    err.print(f"wrote {out}: {len(result.outputs['intent/probs'])} ticks; manifest {manifest}", markup=False)
+
+
+@app.command()
+@friendly
+def view(
+    path: Annotated[Path, typer.Argument(help="A log, or a run directory written by `replay run`.")],
+    out: Annotated[Path, typer.Option(help="The .rrd file to write.")],
+    log: Annotated[
+        Path | None, typer.Option(help="For a run: the log it replayed (default: from its manifest).")
+    ] = None,
+    robot: Annotated[
+        str | None, typer.Option(help="panda, ur5 or kinova: draw its end effector from joints.")
+    ] = None,
+) -> None:
+    """Write a rerun recording (.rrd) of a log or a run, with a default layout."""
+    from .readers import open_log
+    from .run import load_run
+    from .viz import log_to_rrd, run_to_rrd
+
+    if path.is_dir() and (path / "manifest.json").is_file():
+        result = load_run(path, log)
+        run_to_rrd(result, out)
+    else:
+        log_to_rrd(open_log(path), out, robot=robot)
+    err.print(f"wrote {out}", markup=False)
 
 
 def entry() -> None:  # pragma: no cover - console script shim
