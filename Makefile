@@ -31,6 +31,7 @@ lint: $(STAMP)
 
 fixtures: $(STAMP)
 	$(PY) -m replay.synthetic fixtures
+	$(VENV)/bin/replay synth reaching --out fixtures/reaching --participants 2 --trials 2 --seed 0
 
 clean:
 	rm -rf $(VENV) demo-out .pytest_cache .ruff_cache

@@ -9,9 +9,11 @@ Three readers decode every message, in turn, ``repeats`` times each:
 (c) ``replay.readers.open_log`` into canonical streams, on the MCAP file and on the bag.
 
 Medians are reported, with the ratios c/a (same MCAP file) and c/b (same bag). All three
-must give the same values, which is checked. Memory section: a long log (default 1 h) is
-written window by window, then a fresh process replays it window by window and reports
-its own peak resident memory; a second one reads it whole, for comparison.
+must give the same values, which is checked. Engine section: a baseline pipeline replayed
+over a 60 s log with a 1 kHz stream, in log seconds per wall second. Memory section: a
+long log (default 1 h) is written window by window, then a fresh process replays it
+window by window and reports its own peak resident memory; a second one reads it whole,
+for comparison.
 """
 
 from __future__ import annotations
@@ -173,6 +175,33 @@ def memory_benchmark(hours: float, workdir: Path, progress: bool) -> dict[str, A
     return out
 
 
+def engine_benchmark(repeats: int, progress: bool) -> dict[str, Any]:
+    """Open-loop replay of ``complementary-goal`` over a 60 s reaching log with a 1 kHz hand
+    stream, ticking at 1 kHz: log seconds per wall second, vectorised and step by step."""
+    from .engine import run_open_loop
+    from .pipelines import make_pipeline
+    from .scenarios.reaching import synthesize
+
+    log = synthesize(1, 1, seed=0, hand_hz=1000.0, hold_s=60.0)
+    duration = (log.end_ns - log.start_ns) / 1e9
+    rates: dict[str, list[float]] = {"vectorised": [], "step": []}
+    for i in range(repeats):
+        if progress:
+            print(f"  engine run {i + 1}/{repeats}", file=sys.stderr)
+        for mode in rates:
+            pipe = make_pipeline("complementary-goal")
+            t0 = time.perf_counter()
+            run_open_loop(log, pipe, rate_hz=1000.0, seed=0, vectorised=mode == "vectorised")
+            rates[mode].append(duration / (time.perf_counter() - t0))
+    return {
+        "log_duration_s": round(duration, 3),
+        "tick_hz": 1000.0,
+        "pipeline": "complementary-goal",
+        "open_loop_x_realtime": round(statistics.median(rates["vectorised"]), 1),
+        "step_by_step_x_realtime": round(statistics.median(rates["step"]), 1),
+    }
+
+
 def run_benchmarks(
     duration_s: float = 60.0, repeats: int = 5, memory_hours: float = 1.0, progress: bool = True
 ) -> dict[str, Any]:
@@ -187,6 +216,9 @@ def run_benchmarks(
             "version": __version__,
             "reader": reader_benchmark(duration_s, repeats, work, progress),
         }
+        if progress:
+            print("engine benchmark", file=sys.stderr)
+        result["engine"] = engine_benchmark(repeats, progress)
         if memory_hours > 0:
             if progress:
                 print("memory benchmark", file=sys.stderr)
@@ -205,6 +237,14 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         f"   x{r['speedup_vs_rosbags']} vs rosbags",
         f"  identical values: {r['identical_values']}",
     ]
+    if "engine" in result:
+        e = result["engine"]
+        lines += [
+            f"engine ({e['pipeline']}, {e['log_duration_s']} s log, 1 kHz stream, "
+            f"{e['tick_hz']:.0f} Hz ticks):",
+            f"  open loop, vectorised:   x{e['open_loop_x_realtime']} real time",
+            f"  open loop, step by step: x{e['step_by_step_x_realtime']} real time",
+        ]
     if "memory" in result:
         m = result["memory"]
         lines += [

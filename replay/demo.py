@@ -1,58 +1,183 @@
 """``replay demo``: the main job on the bundled fixtures.
 
-Until the replay engine lands this is the log I/O round: every fixture under
-``fixtures/`` is read, converted to every output format, and each copy is read back,
-checked equal to the original and inspected. The summary is written to
-``DIR/summary.json``.
+1. Log I/O: every fixture log is converted to every format and read back (must be equal).
+2. Open loop: each reaching fixture is replayed through the baseline pipelines
+   (``nearest-goal``, ``complementary-goal``); each run is saved with its manifest.
+3. Closed loop: the reaching world is re-simulated against each pipeline for a few
+   synthetic participants.
+4. Results: one row per run (``results.csv``), a short report (``report.md``) and rerun
+   recordings of the first fixture's runs (``rrd/``).
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from pathlib import Path
 
-from .readers import inspect_log, open_log
+import numpy as np
+import pandas as pd
+
+from .engine import run_closed_loop, run_open_loop
+from .log import Log
+from .pipelines import make_pipeline
+from .readers import open_log
 from .readers.writers import FORMATS, write_log
+from .run import Run, save_run
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
 SUFFIX = {"mcap": ".mcap", "ros1": ".bag", "ros2": "", "parquet": ".parquet"}
+PIPELINES = ("nearest-goal", "complementary-goal")
 
 
 def fixture_logs(root: Path = FIXTURES) -> list[Path]:
-    """The bundled fixture logs (one file, or bag directory, each)."""
+    """The bundled fixture logs (one file, or bag directory, each), sorted by name."""
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: the fixtures directory is missing")
-    return sorted(
-        p
-        for p in root.iterdir()
-        if p.suffix in (".mcap", ".bag", ".parquet", ".csv") or (p / "metadata.yaml").is_file()
+    return sorted(p for p in root.rglob("*") if p.suffix in (".mcap", ".bag", ".parquet", ".csv"))
+
+
+def true_goal(log: Log) -> tuple[str | None, int | None]:
+    """The trial's final target and when it was chosen (its last target or change-of-mind event)."""
+    chosen = [e for e in log.events if e.kind in ("target", "change_of_mind")]
+    if not chosen:
+        return None, None
+    return str(chosen[-1].data["object"]), chosen[-1].t_ns
+
+
+def outcome(run: Run) -> dict:
+    """Per-run figures: how well the intent tracked the true goal, and how often the robot
+    headed for the object the human was going to take (a conflict)."""
+    goals = run.outputs.metadata["goals"]
+    goal_idx = run.outputs["intent/goal"].values[:, 0]
+    target_idx = run.outputs["command/target_id"].values[:, 0]
+    t = run.outputs["intent/goal"].t_ns
+    final, t_choice = true_goal(run.world)
+    if final is None:
+        taken = [e for e in run.world.events if e.kind == "taken" and e.data.get("by") == "human"]
+        final, t_choice = (taken[0].data["object"], int(t[0])) if taken else (None, int(t[0]))
+    row = {
+        "log_id": run.log_id,
+        "pipeline": run.config.pipeline,
+        "mode": run.config.mode,
+        "seed": run.config.seed,
+        "ticks": int(len(t)),
+    }
+    if final is None:
+        return row
+    k = goals.index(final)
+    after = t >= t_choice
+    right = goal_idx == k
+    wrong_after = np.flatnonzero(after & ~right)
+    settle = t[wrong_after[-1]] if wrong_after.size else t_choice
+    row.update(
+        {
+            "true_goal": final,
+            "accuracy_after_choice": float(right[after].mean()) if after.any() else float("nan"),
+            "time_to_settle_s": (int(settle) - int(t_choice)) / 1e9,
+            "conflict_fraction": float((target_idx[after] == k).mean()) if after.any() else float("nan"),
+        }
     )
+    return row
 
 
-def run_demo(out: Path) -> Iterator[str]:
-    out.mkdir(parents=True, exist_ok=True)
-    summary = []
+def _io_round(out: Path) -> Iterator[str]:
     for src in fixture_logs():
         log = open_log(src)
-        yield f"{src.name}: {len(log.streams)} streams, {sum(len(s) for s in log.streams.values())} samples"
         for fmt in FORMATS:
-            dst = out / f"{src.stem}-{fmt}{SUFFIX[fmt]}"
+            dst = out / "formats" / f"{src.stem}-{fmt}{SUFFIX[fmt]}"
             write_log(log, dst, fmt)
-            back = open_log(dst)
-            same = back == log
-            info = inspect_log(dst)
-            summary.append(
-                {
-                    "source": src.name,
-                    "format": fmt,
-                    "path": str(dst),
-                    "equal": same,
-                    "streams": info["streams"],
-                }
-            )
-            yield f"  -> {dst.name:40s} read back {'equal' if same else 'DIFFERENT'}"
-            if not same:
+            if open_log(dst) != log:
                 raise RuntimeError(f"{dst}: reading back did not give the log that was written")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    yield f"summary: {out / 'summary.json'}"
+        formats = ", ".join(FORMATS)
+        yield f"log I/O  {src.name}: {len(log.streams)} streams; {formats} written and read back equal"
+
+
+def run_demo(out: Path, seed: int = 0) -> Iterator[str]:
+    from .scenarios.reaching import DEFAULT_OBJECTS, ROBOT_HOME, ReachingHuman, ReachingWorld
+
+    out.mkdir(parents=True, exist_ok=True)
+    yield from _io_round(out)
+    rows, first = [], None
+    for src in [p for p in fixture_logs() if "reaching" in p.name]:
+        log = open_log(src)
+        for name in PIPELINES:
+            run = run_open_loop(log, make_pipeline(name), rate_hz=100.0, seed=seed)
+            save_run(run, out / "runs" / run.log_id / name, inputs=[src])
+            rows.append(outcome(run))
+            if first is None or first[0] == run.log_id:
+                first = (run.log_id, first[1] + [run] if first else [run])
+        yield f"open loop {src.name}: {', '.join(PIPELINES)}"
+    scenario = {"objects": {k: list(v) for k, v in DEFAULT_OBJECTS.items()}, "robot_home": list(ROBOT_HOME)}
+    for participant in (1, 2, 3):
+        for name in PIPELINES:
+            meta = {
+                "log_id": f"closed-p{participant:02d}",
+                "scenario": "reaching",
+                "participant": participant,
+            }
+            run = run_closed_loop(
+                ReachingWorld(),
+                ReachingHuman(participant, seed),
+                make_pipeline(name),
+                scenario,
+                rate_hz=100.0,
+                seed=seed,
+                max_s=10.0,
+                metadata=meta,
+            )
+            save_run(run, out / "runs" / run.log_id / name)
+            rows.append(outcome(run))
+        yield f"closed loop participant {participant}: {', '.join(PIPELINES)}"
+    table = pd.DataFrame(rows)
+    table.to_csv(out / "results.csv", index=False)
+    rrds = _recordings(out, first[1] if first else [])
+    (out / "report.md").write_text(_report(table, rrds))
+    yield f"results: {out / 'results.csv'} ({len(table)} runs); report: {out / 'report.md'}"
+    for r in rrds:
+        yield f"recording: {r}"
+
+
+def _recordings(out: Path, runs: list[Run]) -> list[Path]:
+    try:
+        from .viz import run_to_rrd
+    except ImportError:  # the viewer module is optional for the demo's tables
+        return []
+    paths = []
+    for run in runs:
+        path = out / "rrd" / f"{run.log_id}-{run.config.pipeline}.rrd"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        run_to_rrd(run, path)
+        paths.append(path)
+    return paths
+
+
+def _report(table: pd.DataFrame, rrds: list[Path]) -> str:
+    cols = [c for c in ("accuracy_after_choice", "time_to_settle_s", "conflict_fraction") if c in table]
+    summary = table.groupby(["mode", "pipeline"])[cols].agg(["mean", "count"]).round(3)
+    lines = [
+        "# hrc-replay demo",
+        "",
+        "Baseline pipelines replayed over the bundled reaching fixtures (open loop) and re-simulated",
+        "against synthetic participants (closed loop). `accuracy_after_choice`: fraction of ticks,",
+        "after the person's final choice, at which the predicted goal was that choice;",
+        "`time_to_settle_s`: from the choice until the prediction stays right; `conflict_fraction`:",
+        "fraction of those ticks at which the robot headed for the person's object.",
+        "",
+        summary.to_markdown() if _has_tabulate() else "```\n" + summary.to_string() + "\n```",
+        "",
+        "Per run: `results.csv`; each run's outputs and manifest: `runs/<log_id>/<pipeline>/`.",
+    ]
+    if rrds:
+        lines += ["", "Recordings (open with `rerun FILE`):", ""] + [f"- `{p.name}`" for p in rrds]
+    return "\n".join(lines) + "\n"
+
+
+def _has_tabulate() -> bool:
+    try:
+        import tabulate  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+__all__ = ["run_demo", "outcome", "fixture_logs"]

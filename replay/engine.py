@@ -106,8 +106,11 @@ class _Recorder:
 
     def streams(self) -> tuple[list[Stream], list[Event]]:
         t, g = self.ticks, self.goals
-        has = np.isfinite(self.probs).any(axis=1)
-        goal_idx = np.where(has, np.argmax(np.nan_to_num(self.probs, nan=-np.inf), axis=1), -1).astype(float)
+        goal_idx = np.full(len(t), -1.0)
+        if g:
+            has = np.isfinite(self.probs).any(axis=1)
+            best = np.argmax(np.nan_to_num(self.probs, nan=-np.inf), axis=1)
+            goal_idx = np.where(has, best, -1).astype(float)
         out = [
             Stream("intent/probs", t, self.probs, g, ("1",) * len(g)),
             Stream("intent/goal", t, goal_idx, ("index",)),
@@ -149,8 +152,8 @@ def run_open_loop(
     dt = tick_ns(rate_hz)
     scenario = dict(scenario) if scenario is not None else scenario_from_log(log)
     ctx = _context(log.metadata, scenario, seed, dt)
-    pipeline.reset(ctx)
     ticks = _ticks(log, pipeline.inputs, dt)
+    pipeline.reset(ctx)
     block = observe_block(log, pipeline.inputs, ticks)
     goals = tuple(scenario.get("objects", {}))
     rec = _Recorder(ticks, goals)

@@ -200,17 +200,18 @@ class RobotModel:
         return self.lower + ((0.5 + k * g ** -np.arange(1.0, n + 1)) % 1.0) * (self.upper - self.lower)
 
     def _solve(self, error_and_jacobian, q0, max_iter: int, tol: float, damping: float, restarts: int):
-        # Damped least squares, dq = J^T (J J^T + damping I)^-1 e. The step is capped so that a
-        # far target cannot throw the arm across its range at once. The joints are 1-dof
-        # revolute, for which pinocchio.integrate is plain addition of angles; adding in angle
-        # space lets us clamp to the limits, which the (cos, sin) form of continuous joints can't.
-        # A single start ends in a local minimum (joint stops, wrong elbow/wrist branch) for
-        # about one target in five, so stalled attempts restart from fixed seeds.
-        total = 0
+        # Damped least squares, dq = J^T (J J^T + lambda I)^-1 e, lambda = damping * min(1, |e|):
+        # damped far from the target, nearly Gauss-Newton close to it, so that targets near a
+        # singularity still converge fast. The step is capped so that a far target cannot throw
+        # the arm across its range at once. The joints are 1-dof revolute, for which
+        # pinocchio.integrate is plain addition of angles; adding in angle space lets us clamp
+        # to the limits, which the (cos, sin) form of continuous joints can't. A single start
+        # ends in a local minimum (joint stops, wrong elbow/wrist branch, stretched elbow) for
+        # 5-20 % of random targets, so stalled attempts restart from fixed seeds.
+        total, closest = 0, None
         for k in range(restarts + 1):
-            q = self._clamp(
-                np.array(self.q_neutral if q0 is None else q0, dtype=np.float64) if k == 0 else self._seed(k)
-            )
+            start = (self.q_neutral if q0 is None else q0) if k == 0 else self._seed(k)
+            q = self._clamp(np.array(start, dtype=np.float64))
             best, since = np.inf, 0
             for it in range(max_iter + 1):
                 e, jac = error_and_jacobian(q)
@@ -223,14 +224,14 @@ class RobotModel:
                     since += 1
                 if it == max_iter or since >= 20:  # 20 steps without a 10 % gain: stuck
                     break
-                dq = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(len(e)), e)
-                dq *= min(1.0, 0.5 / max(float(np.abs(dq).max()), 1e-12))
+                dq = jac.T @ np.linalg.solve(jac @ jac.T + damping * min(1.0, err) * np.eye(len(e)), e)
+                dq *= min(1.0, 0.5 / max(float(np.abs(dq).max()), 1e-12))  # at most 0.5 rad a joint
                 q = self._clamp(q + dq)
             total += it
-            if k == 0:
-                first = IkResult(q, False, 0, err)
-        # report where the caller's start led, not wherever the last seed stalled
-        return IkResult(first.q, False, total, first.error)
+            if closest is None or err < closest[1]:
+                closest = (q, err)
+        # out of reach: the closest approach (say, the arm stretched toward an object) is most useful
+        return IkResult(closest[0], False, total, closest[1])
 
     def ik(
         self,
@@ -247,19 +248,19 @@ class RobotModel:
         ``log6`` of the end-effector-to-target transform (m and rad, end-effector frame);
         ``success`` means its norm fell below ``tol``. Starts from ``q0`` (default
         ``q_neutral``), then if that stalls from up to ``restarts`` fixed seeds, each for at
-        most ``max_iter`` steps. Deterministic; never raises for an unreachable target.
+        most ``max_iter`` steps. Deterministic; never raises for an unreachable target (it
+        then returns the closest approach with ``success=False``).
         """
         t = np.asarray(target_pose7, dtype=np.float64)
         quat = pin.Quaternion(t[6], t[3], t[4], t[5]).normalized()  # pinocchio's order is (w, x, y, z)
         o_m_target = self._base_inv.inverse() * pin.SE3(quat.matrix(), t[:3])
-        eye_id = self._ee_id
 
         def error_and_jacobian(q):
             cfg = self._config(q)
             ee_m_target = self._ee(cfg).actInv(o_m_target)
             e = pin.log6(ee_m_target).vector
             # the LOCAL Jacobian gives the end-effector twist; Jlog6 maps that twist to de/dt
-            jac = pin.computeFrameJacobian(self.model, self._data, cfg, eye_id, pin.LOCAL)
+            jac = pin.computeFrameJacobian(self.model, self._data, cfg, self._ee_id, pin.LOCAL)
             return e, pin.Jlog6(ee_m_target.inverse()) @ jac
 
         return self._solve(error_and_jacobian, q0, max_iter, tol, damping, restarts)
@@ -289,7 +290,7 @@ class RobotModel:
         return self._solve(error_and_jacobian, q0, max_iter, tol, damping, restarts)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def load_robot(name: str) -> RobotModel:
     """The kinematic model of a robot of ``ROBOTS`` (``"panda"``, ``"ur5"``, ``"kinova"``), cached."""
     if name not in ROBOTS:
@@ -317,7 +318,11 @@ def fk_stream(robot: RobotModel, joints: Stream) -> Stream:
     missing = [j for j in robot.joint_names if j not in joints.columns]
     if missing:
         raise KeyError(f"stream {joints.name!r} lacks joint(s) {', '.join(missing)} of robot {robot.name!r}")
-    q = joints.values[:, [joints.columns.index(j) for j in robot.joint_names]]
+    idx = [joints.columns.index(j) for j in robot.joint_names]
+    bad = {joints.units[i] for i in idx} - {"rad", ""}
+    if bad:
+        raise ValueError(f"stream {joints.name!r}: joint angles must be in rad, not {', '.join(sorted(bad))}")
+    q = joints.values[:, idx]
     poses = np.full((len(joints), 7), np.nan)
     ok = np.isfinite(q).all(axis=1)
     if ok.any():

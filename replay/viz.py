@@ -57,7 +57,10 @@ AXIS_LENGTH = 0.1
 MAX_SERIES_COLUMNS = 16
 ROBOTS = ("panda", "ur5", "kinova")
 #: where each wrench is applied: the first of these pose streams the log has
-WRENCH_ORIGINS = {"human/wrench": ("hand/pose", "object/pose"), "robot/wrench": ("robot/ee_pose", "object/pose")}
+WRENCH_ORIGINS = {
+    "human/wrench": ("hand/pose", "object/pose"),
+    "robot/wrench": ("robot/ee_pose", "object/pose"),
+}
 COLORS = {"human/wrench": (230, 120, 30), "robot/wrench": (40, 120, 230)}
 
 
@@ -150,7 +153,9 @@ def _tensor_column(values: np.ndarray) -> rr.ComponentColumn:
     # Tensor.columns refuses a batch of tensors ("Tensors do not support batches"), so the
     # column is assembled from one arrow row per tick
     rows = [rr.components.TensorDataBatch(row).as_arrow_array() for row in values]
-    return rr.ComponentColumn(rr.Tensor.descriptor_data(), rr.components.TensorDataBatch(pa.concat_arrays(rows)))
+    return rr.ComponentColumn(
+        rr.Tensor.descriptor_data(), rr.components.TensorDataBatch(pa.concat_arrays(rows))
+    )
 
 
 def _fk_pose(log: Log, robot: str | None) -> Stream | None:
@@ -189,7 +194,12 @@ def _send_run(rec: rr.RecordingStream, run: Run, anchors: dict[str, Stream]) -> 
             points = rr.Points3D.columns(positions=s.values[ok, :3]).partition(ok.astype(np.int32))
             rec.send_columns("world/run/target", _index(s.t_ns), points, strict=True)
         elif name.startswith("debug/") and len(s.columns) > MAX_SERIES_COLUMNS:
-            rec.send_columns(_path("run/debug", name[len("debug/") :]), _index(s.t_ns), [_tensor_column(s.values)], strict=True)
+            rec.send_columns(
+                _path("run/debug", name[len("debug/") :]),
+                _index(s.t_ns),
+                [_tensor_column(s.values)],
+                strict=True,
+            )
         else:
             if name == "command/twist":
                 origin = next((anchors[p] for p in ("robot/ee_pose", "object/pose") if p in anchors), None)
@@ -236,9 +246,13 @@ def log_to_rrd(
         if _is_pose(s):
             continue
         if s.columns == WRENCH_COLUMNS:
-            origin = next((anchors[p] for p in WRENCH_ORIGINS.get(name, ("object/pose",)) if p in anchors), None)
+            origin = next(
+                (anchors[p] for p in WRENCH_ORIGINS.get(name, ("object/pose",)) if p in anchors), None
+            )
             force = s.values[:, :3] * FORCE_SCALE
-            _send_arrows(rec, f"world/{name}", s.t_ns, force, _held_positions(origin, s.t_ns), COLORS.get(name))
+            _send_arrows(
+                rec, f"world/{name}", s.t_ns, force, _held_positions(origin, s.t_ns), COLORS.get(name)
+            )
         _send_series(rec, f"plots/{name}", s)
     _send_events(rec, "events", log.events)
     _send_labels(rec, log.segments)
@@ -249,13 +263,13 @@ def log_to_rrd(
     return path
 
 
-def run_to_rrd(run: Run, path: str | Path) -> Path:
+def run_to_rrd(run: Run, path: str | Path, robot: str | None = None) -> Path:
     """A run's recording: its world log with its outputs (``log_to_rrd(run.world, path, run=run)``)."""
-    return log_to_rrd(run.world, path, run=run)
+    return log_to_rrd(run.world, path, run=run, robot=robot)
 
 
 def blueprint_for(log: Log, run: Run | None = None) -> rrb.Blueprint:
-    """The default layout: the 3-D world, a plot per wrench stream (and joints, labels, intents), text logs."""
+    """The default layout: the 3-D world, a plot per wrench stream (joints, labels, intents), text logs."""
     plots = [
         rrb.TimeSeriesView(origin=f"/plots/{n}", name=n)
         for n, s in log.streams.items()
@@ -267,7 +281,9 @@ def blueprint_for(log: Log, run: Run | None = None) -> rrb.Blueprint:
         plots.append(rrb.TimeSeriesView(origin="/labels", name="labels"))
     if run is not None:
         plots.append(rrb.TimeSeriesView(origin="/run/intent", name="intent"))
-    text = rrb.TextLogView(origin="/", contents=["/events", "/labels/**", "/run/events"], name="events & labels")
+    text = rrb.TextLogView(
+        origin="/", contents=["/events", "/labels/**", "/run/events"], name="events & labels"
+    )
     left = rrb.Vertical(rrb.Spatial3DView(origin="/world", name="world"), text, row_shares=[3, 1])
     layout = rrb.Horizontal(left, rrb.Vertical(*plots), column_shares=[3, 2]) if plots else left
     return rrb.Blueprint(layout, rrb.TimePanel(timeline=TIMELINE), collapse_panels=False)

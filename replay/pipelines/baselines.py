@@ -32,6 +32,26 @@ def _norm3(v: np.ndarray) -> np.ndarray:
     return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
 
 
+# Reductions over the short goal axis are written as loops over goals: numpy's own reduce is
+# slow along a short last axis, and a loop gives the same order of operations on both paths.
+def _max_last(x: np.ndarray) -> np.ndarray:
+    out = x[..., 0]
+    for g in range(1, x.shape[-1]):
+        out = np.maximum(out, x[..., g])
+    return out
+
+
+def _arg_best(x: np.ndarray, larger: bool) -> np.ndarray:
+    """First index of the largest (or smallest) value along the last axis, like argmax/argmin."""
+    idx = np.zeros(x.shape[:-1], dtype=np.int64)
+    best = x[..., 0]
+    for g in range(1, x.shape[-1]):
+        better = x[..., g] > best if larger else x[..., g] < best
+        idx = np.where(better, g, idx)
+        best = np.where(better, x[..., g], best)
+    return idx
+
+
 def goal_belief(
     hand: np.ndarray,
     hand_lag: np.ndarray,
@@ -40,33 +60,47 @@ def goal_belief(
     length_scale: float,
     speed_scale: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(probs, approach speeds), each (..., G), from hand positions (..., 3) and objects (G, 3)."""
-    v = (hand - hand_lag) / lag_s
-    diff = objects - hand[..., None, :]
-    d = np.maximum(_norm3(diff), 1e-9)
-    approach = (
-        v[..., None, 0] * diff[..., 0] + v[..., None, 1] * diff[..., 1] + v[..., None, 2] * diff[..., 2]
-    ) / d
-    score = -d / length_scale + approach / speed_scale
-    e = np.exp(score - score.max(axis=-1, keepdims=True))
-    total = e[..., 0]
-    for g in range(1, e.shape[-1]):  # an explicit sum: the same order on both paths
-        total = total + e[..., g]
-    return e / total[..., None], approach
+    """(probs, approach speeds), each (..., G), from hand positions (..., 3) and objects (G, 3).
+
+    Computed goal by goal on the coordinates (each a scalar on the step path, a contiguous
+    (T,) array on the vectorised one), so both paths do the same operations in the same order.
+    """
+    h = [np.array(hand[..., k]) for k in range(3)]  # a contiguous copy (0-d stays 0-d)
+    v = [(h[k] - hand_lag[..., k]) / lag_s for k in range(3)]
+    scores, approach = [], []
+    for ox, oy, oz in objects:
+        dx, dy, dz = ox - h[0], oy - h[1], oz - h[2]
+        d = np.maximum(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-9)
+        a = (v[0] * dx + v[1] * dy + v[2] * dz) / d
+        approach.append(a)
+        scores.append(-d / length_scale + a / speed_scale)
+    top = scores[0]
+    for sc in scores[1:]:
+        top = np.maximum(top, sc)
+    e = [np.exp(sc - top) for sc in scores]
+    total = e[0]
+    for x in e[1:]:
+        total = total + x
+    return np.stack([x / total for x in e], axis=-1), np.stack(approach, axis=-1)
 
 
 def robot_target(
     probs: np.ndarray, ee: np.ndarray, objects: np.ndarray, complementary: bool, free_below: float
 ) -> np.ndarray:
     """Index of the object the robot heads for (..., ), -1 for none."""
-    human = np.argmax(probs, axis=-1)
+    human = _arg_best(probs, larger=True)
     if not complementary:
         return human
-    dist = _norm3(objects - ee[..., None, :])
-    goals = np.arange(objects.shape[0])
-    free = (probs < free_below) & (goals != human[..., None])
-    masked = np.where(free, dist, np.inf)
-    return np.where(np.isfinite(masked).any(axis=-1), np.argmin(masked, axis=-1), -1)
+    e = [np.array(ee[..., k]) for k in range(3)]
+    best = np.full(np.shape(human), np.inf)
+    idx = np.full(np.shape(human), -1, dtype=np.int64)
+    for g, (ox, oy, oz) in enumerate(objects):
+        dx, dy, dz = ox - e[0], oy - e[1], oz - e[2]
+        dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+        better = (probs[..., g] < free_below) & (human != g) & (dist < best)
+        idx = np.where(better, g, idx)
+        best = np.where(better, dist, best)
+    return idx
 
 
 def p_twist(target: np.ndarray, ee: np.ndarray, gain: float, max_speed: float) -> np.ndarray:
@@ -158,25 +192,24 @@ class GoalPipeline(Pipeline):
         if not valid.size:
             out["debug"] = {}
             return out
-        i0 = int(valid[0])
-        rows = np.arange(i0, n)
-        lagged = hand[np.maximum(i0, rows - it.lag), :3]
+        i0 = int(valid[0])  # from the first hand sample on, every tick holds one
+        rows = slice(i0, n)
+        lagged = hand[np.maximum(i0, np.arange(i0, n) - it.lag), :3]
         probs, approach = goal_belief(
             hand[rows, :3], lagged, it.lag_time_s, it.objects, it.length_scale, it.speed_scale
         )
         ee = block.values.get(ROBOT)
-        ee_rows = np.broadcast_to(ctl.home, (len(rows), 3)).copy()
+        ee_rows = np.broadcast_to(ctl.home, (n - i0, 3)).copy()
         if ee is not None:
             seen = block.stamp_ns[ROBOT][rows] >= 0
-            ee_rows[seen] = ee[rows[seen], :3]
+            ee_rows[seen] = ee[rows, :3][seen]
         idx = robot_target(probs, ee_rows, ctl.objects, ctl.complementary, ctl.free_below)
-        has = idx >= 0
-        target = np.full((len(rows), 3), np.nan)
-        target[has] = ctl.objects[idx[has]]
-        twist = np.zeros((len(rows), 6))
-        twist[has] = p_twist(target[has], ee_rows[has], ctl.gain, ctl.max_speed)
-        out["probs"][rows], out["twist"][rows], out["target"][rows] = probs, twist, target
-        out["target_id"][rows] = idx.astype(float)
+        has = (idx >= 0)[:, None]
+        target = np.where(has, ctl.objects[np.maximum(idx, 0)], np.nan)
+        # no target: aim at where the end effector is, which commands exactly zero velocity
+        out["twist"][rows] = p_twist(np.where(has, target, ee_rows), ee_rows, ctl.gain, ctl.max_speed)
+        out["probs"][rows], out["target"][rows] = probs, target
+        out["target_id"][rows] = idx
         out["debug"]["approach_speed"][rows] = approach
         return out
 
