@@ -288,5 +288,73 @@ def view(
     err.print(f"wrote {out}", markup=False)
 
 
+Executor = Annotated[str, typer.Option(help="serial or dask (a LocalCluster, or --scheduler).")]
+
+
+@app.command()
+@friendly
+def compare(
+    out: Annotated[Path, typer.Option(help="Directory for runs, metrics, design and the report.")],
+    logs: Annotated[str | None, typer.Option(help="A directory of logs, a glob, or one log.")] = None,
+    pipelines: Annotated[str | None, typer.Option(help="Comma-separated pipeline names, e.g. A,B.")] = None,
+    scenario: Annotated[
+        str | None, typer.Option(help="The scenario the logs come from (for the report).")
+    ] = None,
+    preset: Annotated[
+        str | None, typer.Option(help="Run a study's whole design (see `replay presets`).")
+    ] = None,
+    participants: Annotated[int | None, typer.Option(help="With --preset: fewer participants.")] = None,
+    trials: Annotated[int | None, typer.Option(help="With --preset: fewer trials.")] = None,
+    seeds: Annotated[int, typer.Option(help="Seeds per (log, pipeline): 0..N-1.")] = 1,
+    closed_loop: Annotated[
+        bool, typer.Option("--closed-loop", help="Re-simulate the world instead.")
+    ] = False,
+    executor: Executor = "serial",
+    workers: Annotated[int, typer.Option(help="Dask workers for a local cluster.")] = 2,
+    scheduler: Annotated[str | None, typer.Option(help="Address of a running Dask scheduler.")] = None,
+) -> None:
+    """Every log against every pipeline with the same seeds; metrics, statistics and a report."""
+    from .report import find_logs, run_comparison, run_preset
+
+    if executor not in ("serial", "dask"):
+        raise ValueError(f"--executor must be serial or dask, not {executor!r}")
+    if preset:
+        md, page = run_preset(preset, out, participants, trials, executor, workers, scheduler)
+    else:
+        if not logs or not pipelines:
+            raise ValueError("compare needs --logs and --pipelines (or --preset)")
+        design = {"scenario": scenario or ""}
+        names = [p.strip() for p in pipelines.split(",") if p.strip()]
+        md, page = run_comparison(
+            find_logs(logs), names, out, seeds, closed_loop, executor, workers, scheduler, design
+        )
+    err.print(f"wrote {md} and {page}", markup=False)
+
+
+@app.command()
+@friendly
+def report(
+    directory: Annotated[Path, typer.Argument(help="A directory written by `replay compare`.")],
+) -> None:
+    """Rebuild the report of a comparison from its stored results, without re-running anything."""
+    from .report import build_report
+
+    md, page = build_report(directory)
+    err.print(f"wrote {md} and {page}", markup=False)
+
+
+@app.command()
+def presets() -> None:
+    """The study presets `replay compare --preset` knows, with their designs."""
+    from .report import PRESETS
+
+    for p in PRESETS.values():
+        loop = "closed loop" if p.closed_loop else "open loop"
+        print(
+            f"{p.name}: {p.summary}; {p.participants} participants x {p.trials} trials, "
+            f"{', '.join(p.pipelines)}, {loop}"
+        )
+
+
 def entry() -> None:  # pragma: no cover - console script shim
     sys.exit(app())

@@ -14,11 +14,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from .engine import run_closed_loop, run_open_loop
-from .log import Log
 from .pipelines import make_pipeline
 from .readers import open_log
 from .readers.writers import FORMATS, write_log
@@ -36,47 +34,19 @@ def fixture_logs(root: Path = FIXTURES) -> list[Path]:
     return sorted(p for p in root.rglob("*") if p.suffix in (".mcap", ".bag", ".parquet", ".csv"))
 
 
-def true_goal(log: Log) -> tuple[str | None, int | None]:
-    """The trial's final target and when it was chosen (its last target or change-of-mind event)."""
-    chosen = [e for e in log.events if e.kind in ("target", "change_of_mind")]
-    if not chosen:
-        return None, None
-    return str(chosen[-1].data["object"]), chosen[-1].t_ns
-
-
 def outcome(run: Run) -> dict:
-    """Per-run figures: how well the intent tracked the true goal, and how often the robot
-    headed for the object the human was going to take (a conflict)."""
-    goals = run.outputs.metadata["goals"]
-    goal_idx = run.outputs["intent/goal"].values[:, 0]
-    target_idx = run.outputs["command/target_id"].values[:, 0]
-    t = run.outputs["intent/goal"].t_ns
-    final, t_choice = true_goal(run.world)
-    if final is None:
-        taken = [e for e in run.world.events if e.kind == "taken" and e.data.get("by") == "human"]
-        final, t_choice = (taken[0].data["object"], int(t[0])) if taken else (None, int(t[0]))
+    """One wide row per run: who and what, and the intent metrics (see ``replay.metrics.intent``)."""
+    from .metrics import evaluate
+
     row = {
         "log_id": run.log_id,
         "pipeline": run.config.pipeline,
         "mode": run.config.mode,
         "seed": run.config.seed,
-        "ticks": int(len(t)),
+        "ticks": len(run.outputs["intent/goal"]) if "intent/goal" in run.outputs else 0,
     }
-    if final is None:
-        return row
-    k = goals.index(final)
-    after = t >= t_choice
-    right = goal_idx == k
-    wrong_after = np.flatnonzero(after & ~right)
-    settle = t[wrong_after[-1]] if wrong_after.size else t_choice
-    row.update(
-        {
-            "true_goal": final,
-            "accuracy_after_choice": float(right[after].mean()) if after.any() else float("nan"),
-            "time_to_settle_s": (int(settle) - int(t_choice)) / 1e9,
-            "conflict_fraction": float((target_idx[after] == k).mean()) if after.any() else float("nan"),
-        }
-    )
+    for r in evaluate(run, ["goal_accuracy", "time_to_settle", "conflict_fraction"]):
+        row[r["metric"]] = r["value"]
     return row
 
 
@@ -152,16 +122,16 @@ def _recordings(out: Path, runs: list[Run]) -> list[Path]:
 
 
 def _report(table: pd.DataFrame, rrds: list[Path]) -> str:
-    cols = [c for c in ("accuracy_after_choice", "time_to_settle_s", "conflict_fraction") if c in table]
+    cols = [c for c in ("goal_accuracy", "time_to_settle", "conflict_fraction") if c in table]
     summary = table.groupby(["mode", "pipeline"])[cols].agg(["mean", "count"]).round(3)
     lines = [
         "# hrc-replay demo",
         "",
         "Baseline pipelines replayed over the bundled reaching fixtures (open loop) and re-simulated",
-        "against synthetic participants (closed loop). `accuracy_after_choice`: fraction of ticks,",
-        "after the person's final choice, at which the predicted goal was that choice;",
-        "`time_to_settle_s`: from the choice until the prediction stays right; `conflict_fraction`:",
-        "fraction of those ticks at which the robot headed for the person's object.",
+        "against synthetic participants (closed loop). `goal_accuracy`: fraction of ticks, after",
+        "the person's final choice, at which the predicted goal was that choice; `time_to_settle`:",
+        "seconds from the choice until the prediction stays right; `conflict_fraction`: fraction",
+        "of those ticks at which the robot headed for the person's object.",
         "",
         summary.to_markdown() if _has_tabulate() else "```\n" + summary.to_string() + "\n```",
         "",

@@ -14,8 +14,23 @@ runner = CliRunner()
 
 def test_synth_writes_one_log_per_trial_deterministically(tmp_path):
     for out in ("a", "b"):
-        res = runner.invoke(app, ["synth", "reaching", "--out", str(tmp_path / out), "--participants", "2",
-                                  "--trials", "2", "--seed", "3", "--format", "ros1"])
+        res = runner.invoke(
+            app,
+            [
+                "synth",
+                "reaching",
+                "--out",
+                str(tmp_path / out),
+                "--participants",
+                "2",
+                "--trials",
+                "2",
+                "--seed",
+                "3",
+                "--format",
+                "ros1",
+            ],
+        )
         assert res.exit_code == 0, res.output
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert names == [f"reaching-p0{p}-t00{t}.bag" for p in (1, 2) for t in (1, 2)]
@@ -42,7 +57,9 @@ def test_pipelines_lists_inputs_and_parameters():
 def test_run_then_view_a_run(tmp_path):
     runner.invoke(app, ["synth", "reaching", "--out", str(tmp_path / "logs")])
     log = tmp_path / "logs" / "reaching-p01-t001.mcap"
-    res = runner.invoke(app, ["run", str(log), "-p", "nearest-goal", "--out", str(tmp_path / "run"), "--rate", "50"])
+    res = runner.invoke(
+        app, ["run", str(log), "-p", "nearest-goal", "--out", str(tmp_path / "run"), "--rate", "50"]
+    )
     assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["view", str(tmp_path / "run"), "--out", str(tmp_path / "run.rrd")])
     assert res.exit_code == 0, res.output
@@ -54,8 +71,9 @@ def test_run_then_view_a_run(tmp_path):
 
 def test_run_with_unknown_pipeline_is_one_line(tmp_path):
     runner.invoke(app, ["synth", "reaching", "--out", str(tmp_path)])
-    res = runner.invoke(app, ["run", str(tmp_path / "reaching-p01-t001.mcap"), "-p", "psychic", "--out",
-                              str(tmp_path / "r")])
+    res = runner.invoke(
+        app, ["run", str(tmp_path / "reaching-p01-t001.mcap"), "-p", "psychic", "--out", str(tmp_path / "r")]
+    )
     assert res.exit_code == 2 and "unknown pipeline 'psychic'" in res.output
     assert not (tmp_path / "r").exists()
 
@@ -72,7 +90,7 @@ def test_demo_writes_tables_report_and_recordings(tmp_path):
     comp = open_rows[open_rows["pipeline"] == "complementary-goal"]["conflict_fraction"].mean()
     near = open_rows[open_rows["pipeline"] == "nearest-goal"]["conflict_fraction"].mean()
     assert comp < near
-    assert "accuracy_after_choice" in (tmp_path / "report.md").read_text()
+    assert "goal_accuracy" in (tmp_path / "report.md").read_text()
     assert len(list((tmp_path / "rrd").glob("*.rrd"))) == 2
     manifests = list((tmp_path / "runs").rglob("manifest.json"))
     assert len(manifests) == len(table)

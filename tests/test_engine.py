@@ -125,7 +125,7 @@ def test_nearest_goal_finds_the_target_and_complementary_avoids_it():
     near = [r for r in rows if r["pipeline"] == "nearest-goal"]
     comp = [r for r in rows if r["pipeline"] == "complementary-goal"]
     assert len(near) >= 4
-    assert np.mean([r["accuracy_after_choice"] for r in near]) > 0.75
+    assert np.mean([r["goal_accuracy"] for r in near]) > 0.75
     assert np.mean([r["conflict_fraction"] for r in near]) > 0.75
     assert np.mean([r["conflict_fraction"] for r in comp]) < 0.2
 

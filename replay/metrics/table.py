@@ -16,8 +16,18 @@ import pandas as pd
 from ..run import Run
 from .registry import Metric, metrics
 
-COLUMNS = ["log_id", "scenario", "participant", "trial", "condition", "pipeline", "seed", "metric", "value",
-           "unit"]
+COLUMNS = [
+    "log_id",
+    "scenario",
+    "participant",
+    "trial",
+    "condition",
+    "pipeline",
+    "seed",
+    "metric",
+    "value",
+    "unit",
+]
 
 
 def _identity(run: Run) -> dict:
@@ -37,8 +47,9 @@ def _part(run: Run, start_ns: int, end_ns: int) -> Run:
     return Run(run.config, run.outputs.between(start_ns, end_ns), run.world.between(start_ns, end_ns))
 
 
-def evaluate(run: Run, names: Sequence[str] | None = None, per: str = "trial",
-             window_s: float | None = None) -> list[dict]:
+def evaluate(
+    run: Run, names: Sequence[str] | None = None, per: str = "trial", window_s: float | None = None
+) -> list[dict]:
     """Rows of the long table for one run. ``per`` is ``trial``, ``segment`` or ``window``."""
     chosen: Iterable[Metric] = [metrics()[n] for n in names] if names else metrics().values()
     chosen = list(chosen)
@@ -48,16 +59,30 @@ def evaluate(run: Run, names: Sequence[str] | None = None, per: str = "trial",
     if per == "trial":
         parts = [({}, run)]
     elif per == "segment":
-        parts = [({"segment": s.label, "annotator": s.annotator, "start_s": (s.start_ns - t0) / 1e9,
-                   "end_s": (s.end_ns - t0) / 1e9}, _part(run, s.start_ns, s.end_ns))
-                 for s in run.world.segments]
+        parts = [
+            (
+                {
+                    "segment": s.label,
+                    "annotator": s.annotator,
+                    "start_s": (s.start_ns - t0) / 1e9,
+                    "end_s": (s.end_ns - t0) / 1e9,
+                },
+                _part(run, s.start_ns, s.end_ns),
+            )
+            for s in run.world.segments
+        ]
     elif per == "window":
         if not window_s or window_s <= 0:
             raise ValueError("per='window' needs a positive window_s")
         step = int(round(window_s * 1e9))
         end = run.world.end_ns or t0
-        parts = [({"window": i, "start_s": (a - t0) / 1e9, "end_s": (a + step - t0) / 1e9},
-                  _part(run, a, a + step)) for i, a in enumerate(range(t0, end + 1, step))]
+        parts = [
+            (
+                {"window": i, "start_s": (a - t0) / 1e9, "end_s": (a + step - t0) / 1e9},
+                _part(run, a, a + step),
+            )
+            for i, a in enumerate(range(t0, end + 1, step))
+        ]
     else:
         raise ValueError(f"per must be trial, segment or window, not {per!r}")
     rows = []

@@ -1,0 +1,178 @@
+"""``replay compare`` and ``replay report``: every log against every pipeline, then the report.
+
+The design is paired: each log is replayed through every pipeline with the same seeds, so
+pipelines are compared within the same trials. Results are stored first (runs, the long
+metrics table, ``design.json``); the report is built from those files alone, so
+``replay report DIR`` can rebuild it without re-running anything.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from ..metrics import evaluate, metrics, write_metrics
+from ..run import Run, sha256_file
+
+
+def evaluate_run(run: Run) -> list[dict]:
+    """Every registered metric of one run, per trial (module level, so Dask can ship it)."""
+    return evaluate(run)
+
+
+def find_logs(spec: str | Path) -> list[Path]:
+    """Logs named by a directory (every log inside), a glob, or one file."""
+    p = Path(spec)
+    if p.is_dir() and not (p / "metadata.yaml").is_file():
+        found = sorted(
+            q
+            for q in p.iterdir()
+            if q.suffix in (".mcap", ".bag", ".parquet", ".csv") or (q / "metadata.yaml").is_file()
+        )
+    elif p.exists():
+        found = [p]
+    else:
+        found = sorted(Path().glob(str(spec))) if not p.is_absolute() else sorted(p.parent.glob(p.name))
+    if not found:
+        raise FileNotFoundError(f"{spec}: no logs found")
+    return found
+
+
+def run_comparison(
+    logs: Sequence[Path],
+    pipelines: Sequence[str],
+    out: Path,
+    seeds: int = 1,
+    closed_loop: bool = False,
+    executor: str = "serial",
+    workers: int = 2,
+    scheduler: str | None = None,
+    design: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> tuple[Path, Path]:
+    """Run the paired design, store metrics and design, build the report; returns its two files."""
+    from ..pipelines import make_pipeline
+
+    for name in pipelines:  # fail before any work on a misspelt pipeline
+        make_pipeline(name)
+    out.mkdir(parents=True, exist_ok=True)
+    seed_list = list(range(seeds))
+    if closed_loop:
+        rows, errors = _closed_loop(logs, pipelines, seed_list, out)
+    else:
+        from ..batch import plan, run_sweep
+
+        jobs = plan([str(p) for p in logs], list(pipelines), seed_list)
+        sweep = run_sweep(
+            jobs,
+            out / "runs",
+            executor=executor,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            evaluate=evaluate_run,
+        )
+        rows = [r for res in sweep.results for r in res.rows]
+        errors = [
+            {"log": res.job.log, "pipeline": res.job.pipeline, "seed": res.job.seed, "error": res.error}
+            for res in sweep.results
+            if res.status == "error"
+        ]
+    write_metrics(rows, out)
+    df = pd.read_parquet(out / "metrics.parquet") if rows else pd.DataFrame()
+    from .. import __version__
+
+    full = {
+        "pipelines": list(pipelines),
+        "seeds": seed_list,
+        "mode": "closed" if closed_loop else "open",
+        "n_logs": len(logs),
+        "participants": sorted({str(x) for x in df.get("participant", pd.Series(dtype=str)).dropna()}),
+        "trials": sorted({str(x) for x in df.get("trial", pd.Series(dtype=str)).dropna()}),
+        "conditions": sorted({str(x) for x in df.get("condition", pd.Series(dtype=str)).dropna() if x}),
+        "errors": errors,
+        **(design or {}),
+        "provenance": {
+            "package": f"hrc-replay {__version__}",
+            "inputs": {p.name: sha256_file(p) for p in logs},
+            "command": " ".join(["replay", *sys.argv[1:]]) if Path(sys.argv[0]).name == "replay" else "",
+            **((design or {}).get("provenance", {})),
+        },
+    }
+    (out / "design.json").write_text(json.dumps(full, indent=2, sort_keys=True, default=str) + "\n")
+    return build_report(out)
+
+
+def _closed_loop(logs, pipelines, seeds, out: Path) -> tuple[list[dict], list[dict]]:
+    """Re-simulate each log's participant in the reaching world against every pipeline."""
+    from ..engine import run_closed_loop
+    from ..pipelines import make_pipeline
+    from ..readers import open_log
+    from ..run import save_run
+    from ..scenarios.reaching import DEFAULT_OBJECTS, ROBOT_HOME, ReachingHuman, ReachingWorld
+
+    rows, errors = [], []
+    for path in logs:
+        meta = dict(open_log(path).metadata)
+        if meta.get("scenario") != "reaching":
+            errors.append(
+                {"log": str(path), "error": "closed loop needs a reaching log (its world and human)"}
+            )
+            continue
+        scen = meta.get("scenario_description") or {
+            "objects": {k: list(v) for k, v in DEFAULT_OBJECTS.items()},
+            "robot_home": list(ROBOT_HOME),
+        }
+        objects = {k: tuple(v) for k, v in scen["objects"].items()}
+        for name in pipelines:
+            for seed in seeds:
+                world, human = (
+                    ReachingWorld(objects),
+                    ReachingHuman(int(meta.get("participant", 1)), seed, objects=dict(objects)),
+                )
+                run = run_closed_loop(world, human, make_pipeline(name), scen, seed=seed, metadata=meta)
+                save_run(run, out / "runs" / str(meta.get("log_id")) / name / f"seed-{seed}", inputs=[path])
+                rows += evaluate_run(run)
+    return rows, errors
+
+
+def build_report(out: str | Path) -> tuple[Path, Path]:
+    """Rebuild ``report.md`` / ``report.html`` (and ``summary.json``) from stored results only."""
+    from .render import bar_figure, distribution_figure, paired_figure, write_documents
+    from .summary import per_unit, summarise
+
+    d = Path(out)
+    if not (d / "metrics.parquet").is_file():
+        raise FileNotFoundError(f"{d}: no metrics.parquet (run `replay compare` first)")
+    df = pd.read_parquet(d / "metrics.parquet")
+    design = json.loads((d / "design.json").read_text()) if (d / "design.json").is_file() else {}
+    info = {
+        m.name: {"unit": m.unit, "family": m.family, "direction": m.direction, "definition": m.definition}
+        for m in metrics().values()
+    }
+    summary = summarise(df, info) if len(df) else {"unit": "log_id", "pipelines": [], "metrics": {}}
+    (d / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True, default=float) + "\n")
+    figures: dict[str, bytes] = {}
+    if len(df):
+        agg, unit = per_unit(df)
+        for name, m in summary["metrics"].items():
+            figures[f"{name}-bar.png"] = bar_figure(name, m)
+            figures[f"{name}-paired.png"] = paired_figure(name, agg, summary["pipelines"], unit)
+            figures[f"{name}-dist.png"] = distribution_figure(name, df, summary["pipelines"])
+    refs = _references(design, summary)
+    return write_documents(d, design, summary, figures, refs)
+
+
+def _references(design: dict, summary: dict) -> list[dict]:
+    """The preset's published figures, each beside our mean for the same metric and pipeline."""
+    out = []
+    for ref in design.get("references", []):
+        cells = summary["metrics"].get(ref["metric"], {}).get("cells", [])
+        ours = next((c["mean"] for c in cells if c["pipeline"] == ref["pipeline"]), float("nan"))
+        out.append({**ref, "ours": ours})
+    return out

@@ -1,0 +1,235 @@
+"""Figures and documents of a comparison report: ``report.md`` and a self-contained ``report.html``.
+
+Figures follow the studies' style: bars of the mean with SEM error bars per pipeline,
+per-participant paired lines, and per-trial distributions. Each is a PNG under
+``figures/`` (linked from the Markdown) and embedded as base64 in the HTML, so the HTML is
+one file that can be mailed. Matplotlib's PNG writer is given fixed metadata, so the same
+results draw the same bytes.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+PNG_META = {"Software": None}  # no version string or date in the files
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"svg.hashsalt": "hrc-replay", "font.size": 9})
+    return plt
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight", metadata=PNG_META)
+    _plt().close(fig)
+    return buf.getvalue()
+
+
+def bar_figure(metric: str, info: dict[str, Any]) -> bytes:
+    plt = _plt()
+    cells = info["cells"]
+    fig, ax = plt.subplots(figsize=(3.2, 2.6))
+    x = np.arange(len(cells))
+    ax.bar(
+        x,
+        [c["mean"] for c in cells],
+        yerr=[c["sem"] for c in cells],
+        capsize=4,
+        color="#8da0cb",
+        edgecolor="black",
+        linewidth=0.6,
+    )
+    ax.set_xticks(x, [c["pipeline"] for c in cells], rotation=15)
+    ax.set_ylabel(f"{metric} [{info.get('unit', '')}]")
+    test = info.get("test")
+    if test and test.get("stars") and len(cells) == 2:
+        # a bracket over the two bars with the stars, as the studies draw it
+        top = max(c["mean"] + (c["sem"] if np.isfinite(c["sem"]) else 0) for c in cells)
+        span = max(abs(top), 1e-9)
+        y = top + 0.08 * span
+        ax.plot([0, 0, 1, 1], [y - 0.03 * span, y, y, y - 0.03 * span], color="black", linewidth=0.8)
+        ax.text(0.5, y + 0.01 * span, test["stars"], ha="center", va="bottom")
+        ax.set_ylim(top=y + 0.2 * span)
+    ax.set_title(metric, fontsize=9)
+    return _png(fig)
+
+
+def paired_figure(metric: str, agg: pd.DataFrame, pipelines: list[str], unit: str) -> bytes:
+    plt = _plt()
+    wide = agg[agg["metric"] == metric].pivot(index="unit", columns="pipeline", values="value")
+    wide = wide.reindex(columns=pipelines)
+    fig, ax = plt.subplots(figsize=(3.2, 2.6))
+    for _, row in wide.iterrows():
+        ax.plot(range(len(pipelines)), row.to_numpy(), marker="o", color="grey", alpha=0.6, linewidth=0.8)
+    ax.set_xticks(range(len(pipelines)), pipelines, rotation=15)
+    ax.set_title(f"{metric}, per {unit}", fontsize=9)
+    return _png(fig)
+
+
+def distribution_figure(metric: str, df: pd.DataFrame, pipelines: list[str]) -> bytes:
+    plt = _plt()
+    sub = df[df["metric"] == metric]
+    data = [sub[sub["pipeline"] == p]["value"].dropna().to_numpy() for p in pipelines]
+    fig, ax = plt.subplots(figsize=(3.2, 2.6))
+    ax.boxplot(data, showfliers=False)
+    for i, d in enumerate(data, start=1):
+        jitter = np.linspace(-0.12, 0.12, len(d)) if len(d) > 1 else np.zeros(len(d))
+        ax.plot(i + jitter, d, ".", color="#fc8d62", alpha=0.7)
+    ax.set_xticks(range(1, len(pipelines) + 1), pipelines, rotation=15)
+    ax.set_title(f"{metric}, per trial", fontsize=9)
+    return _png(fig)
+
+
+def _fmt(v: float) -> str:
+    return "—" if v is None or not np.isfinite(v) else f"{v:.4g}"
+
+
+def metric_table(summary: dict[str, Any], family: str) -> list[list[str]]:
+    rows = []
+    for name, info in summary["metrics"].items():
+        if info.get("family") != family:
+            continue
+        test = info.get("test") or {}
+        for c in info["cells"]:
+            rows.append(
+                [
+                    name,
+                    info.get("unit", ""),
+                    c["pipeline"],
+                    str(c["n"]),
+                    _fmt(c["mean"]),
+                    _fmt(c["sem"]),
+                    f"[{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}]",
+                    test.get("report", "—"),
+                    test.get("stars", ""),
+                ]
+            )
+    return rows
+
+
+HEAD = ["metric", "unit", "pipeline", "n", "mean", "SEM", "95 % CI", "test", ""]
+
+
+def _md_table(rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(HEAD) + " |", "|" + "---|" * len(HEAD)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _html_table(rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in HEAD)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def write_documents(
+    out: Path,
+    design: dict[str, Any],
+    summary: dict[str, Any],
+    figures: dict[str, bytes],
+    references: list[dict] | None = None,
+) -> tuple[Path, Path]:
+    """``report.md`` (figures as files) and ``report.html`` (figures embedded)."""
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    for name, data in figures.items():
+        (fig_dir / name).write_bytes(data)
+    families = sorted({i.get("family", "") for i in summary["metrics"].values()})
+    md = ["# Comparison report", "", "## Design", ""]
+    htm = [
+        "<!doctype html><html><head><meta charset='utf-8'><title>hrc-replay report</title>",
+        "<style>body{font-family:sans-serif;max-width:70em;margin:2em auto}table{border-collapse:collapse}"
+        "td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%}img{margin:4px}</style></head><body>",
+        "<h1>Comparison report</h1><h2>Design</h2><ul>",
+    ]
+    for key in (
+        "scenario",
+        "pipelines",
+        "seeds",
+        "n_logs",
+        "participants",
+        "trials",
+        "conditions",
+        "mode",
+        "shrunk",
+    ):
+        if key in design:
+            md.append(f"- **{key}**: {design[key]}")
+            htm.append(f"<li><b>{key}</b>: {html.escape(str(design[key]))}</li>")
+    md += ["", f"Units of analysis: each {summary['unit']}'s trials are averaged first.", ""]
+    htm.append(f"</ul><p>Units of analysis: each {summary['unit']}'s trials are averaged first.</p>")
+    md.append(
+        "Tests: two pipelines are compared with a paired t-test when the paired differences pass "
+        "Shapiro–Wilk (α = .05), else Wilcoxon's signed-rank test; more pipelines with a repeated-measures "
+        "ANOVA (Greenhouse–Geisser when Mauchly's test rejects sphericity) or Friedman's test. "
+        "Stars: * p < .05, ** p < .01, *** p < .001."
+    )
+    htm.append("<p>" + html.escape(md[-1]) + "</p>")
+    for fam in families:
+        rows = metric_table(summary, fam)
+        md += ["", f"## {fam or 'other'}", "", _md_table(rows), ""]
+        htm += [f"<h2>{html.escape(fam or 'other')}</h2>", _html_table(rows), "<div>"]
+        for name, info in summary["metrics"].items():
+            if info.get("family") != fam:
+                continue
+            for kind in ("bar", "paired", "dist"):
+                fname = f"{name}-{kind}.png"
+                if fname in figures:
+                    md.append(f"![{name} {kind}](figures/{fname})")
+                    b64 = base64.b64encode(figures[fname]).decode()
+                    htm.append(f"<img alt='{name} {kind}' src='data:image/png;base64,{b64}'>")
+        htm.append("</div>")
+    if references:
+        md += [
+            "",
+            "## Published figures beside ours",
+            "",
+            "| metric | pipeline | published | ours | source |",
+            "|---|---|---|---|---|",
+        ]
+        htm.append(
+            "<h2>Published figures beside ours</h2><table><tr><th>metric</th><th>pipeline</th>"
+            "<th>published</th><th>ours</th><th>source</th></tr>"
+        )
+        for r in references:
+            cells = (r["metric"], r["pipeline"], r["published"], _fmt(r.get("ours")), r["source"])
+            md.append("| " + " | ".join(str(c) for c in cells) + " |")
+            htm.append(
+                "<tr>"
+                + "".join(
+                    f"<td>{html.escape(str(x))}</td>"
+                    for x in (r["metric"], r["pipeline"], r["published"], _fmt(r.get("ours")), r["source"])
+                )
+                + "</tr>"
+            )
+        htm.append("</table>")
+    prov = design.get("provenance", {})
+    md += ["", "## Provenance", "", "```", *(f"{k}: {v}" for k, v in prov.items()), "```"]
+    htm.append(
+        "<h2>Provenance</h2><pre>" + html.escape("\n".join(f"{k}: {v}" for k, v in prov.items())) + "</pre>"
+    )
+    rrds = design.get("recordings", [])
+    if rrds:
+        md += ["", "## Recordings", ""] + [f"- [{Path(r).name}]({r})" for r in rrds]
+        htm.append(
+            "<h2>Recordings</h2><ul>"
+            + "".join(f"<li><a href='{html.escape(r)}'>{html.escape(Path(r).name)}</a></li>" for r in rrds)
+            + "</ul>"
+        )
+    htm.append("</body></html>")
+    (out / "report.md").write_text("\n".join(md) + "\n")
+    (out / "report.html").write_text("\n".join(htm) + "\n")
+    return out / "report.md", out / "report.html"

@@ -1,0 +1,108 @@
+"""Numbers for a comparison report, from the long metrics table alone.
+
+Per metric and pipeline: mean, SEM and a t-based 95 % CI over participants (each
+participant's trials averaged first, so that every person counts once). Between
+pipelines: the paired test the studies use (``stats.compare_paired`` for two pipelines,
+repeated-measures ANOVA or Friedman for more), chosen by the normality of the paired
+differences and reported with its effect size and stars.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats as st
+
+
+@dataclass(frozen=True)
+class Cell:
+    pipeline: str
+    n: int
+    mean: float
+    sem: float
+    ci_low: float
+    ci_high: float
+
+
+def per_unit(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
+    """Values averaged per (unit, pipeline, metric): the unit is the participant when there
+    are several, else the log (a single person's trials are then the paired units)."""
+    unit = "participant" if df["participant"].nunique(dropna=True) > 1 else "log_id"
+    keyed = df.assign(unit=df[unit].astype(str))
+    agg = keyed.groupby(["metric", "pipeline", "unit"], sort=True)["value"].mean().reset_index()
+    return agg, unit
+
+
+def describe(values: np.ndarray, pipeline: str) -> Cell:
+    v = values[np.isfinite(values)]
+    n = len(v)
+    if n == 0:
+        return Cell(pipeline, 0, float("nan"), float("nan"), float("nan"), float("nan"))
+    mean = float(v.mean())
+    sem = float(v.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+    half = float(st.t.ppf(0.975, n - 1) * sem) if n > 1 else float("nan")
+    return Cell(pipeline, n, mean, sem, mean - half, mean + half)
+
+
+def test_between(agg: pd.DataFrame, metric: str, pipelines: list[str]) -> dict[str, Any] | None:
+    """The paired comparison of ``metric`` between pipelines, on units present for all of them."""
+    from .. import stats
+
+    wide = agg[agg["metric"] == metric].pivot(index="unit", columns="pipeline", values="value")
+    wide = wide.reindex(columns=pipelines).dropna()
+    if len(wide) < 3 or wide.shape[1] < 2:
+        return None
+    if np.allclose(wide.to_numpy(), wide.to_numpy()[:, :1]):
+        return {
+            "test": "none",
+            "why": "the pipelines give identical values",
+            "report": "identical",
+            "stars": "",
+        }
+    if wide.shape[1] == 2:
+        res = stats.compare_paired(wide[pipelines[0]].to_numpy(), wide[pipelines[1]].to_numpy())
+        why = (
+            f"paired differences {'normal' if res.normality.normal else 'not normal'} "
+            f"({res.normality.report()}): {res.test}"
+        )
+        return {
+            "test": res.test,
+            "why": why,
+            "report": res.result.report(),
+            "stars": res.stars,
+            "detail": asdict(res),
+        }
+    long = wide.reset_index().melt(id_vars="unit", var_name="pipeline", value_name="value")
+    diffs = np.diff(wide.to_numpy(), axis=1)
+    normal = all(stats.shapiro(d).normal for d in diffs.T if np.ptp(d) > 0)
+    if normal:
+        res = stats.rm_anova(long, dv="value", within="pipeline", subject="unit")
+        why = "differences between pipelines normal (Shapiro-Wilk): repeated-measures ANOVA"
+    else:
+        res = stats.friedman(long, dv="value", within="pipeline", subject="unit")
+        why = "differences between pipelines not normal (Shapiro-Wilk): Friedman test"
+    return {
+        "test": type(res).__name__,
+        "why": why,
+        "report": res.report(),
+        "stars": res.stars,
+        "detail": asdict(res),
+    }
+
+
+def summarise(df: pd.DataFrame, metric_info: dict[str, dict]) -> dict[str, Any]:
+    """Everything the report shows, as plain data (written to ``summary.json``)."""
+    pipelines = sorted(df["pipeline"].unique())
+    agg, unit = per_unit(df)
+    out: dict[str, Any] = {"unit": unit, "pipelines": pipelines, "metrics": {}}
+    for metric in sorted(df["metric"].unique()):
+        sub = agg[agg["metric"] == metric]
+        cells = [asdict(describe(sub[sub["pipeline"] == p]["value"].to_numpy(), p)) for p in pipelines]
+        if all(c["n"] == 0 for c in cells):
+            continue  # not applicable to these runs (NaN everywhere)
+        info = metric_info.get(metric, {})
+        out["metrics"][metric] = {**info, "cells": cells, "test": test_between(agg, metric, pipelines)}
+    return out

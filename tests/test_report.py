@@ -1,0 +1,131 @@
+"""Comparison reports: the paired design, stored results, statistics and self-contained pages."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from replay.cli import app
+from replay.readers.writers import write_log
+from replay.report import run_comparison, run_preset
+from replay.scenarios import synthesize_logs
+
+runner = CliRunner()
+PIPES = ["nearest-goal", "complementary-goal"]
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("logs")
+    paths = []
+    for log in synthesize_logs("reaching", participants=4, trials=2, seed=1):
+        p = d / f"{log.metadata['log_id']}.mcap"
+        write_log(log, p, "mcap")
+        paths.append(p)
+    return paths
+
+
+@pytest.fixture(scope="module")
+def compared(logs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cmp")
+    run_comparison(logs, PIPES, out, seeds=2, design={"scenario": "reaching"}, progress=False)
+    return out
+
+
+def test_every_log_meets_every_pipeline_and_seed(compared, logs):
+    df = pd.read_parquet(compared / "metrics.parquet")
+    per_run = df.groupby(["log_id", "pipeline", "seed"]).size()
+    assert len(per_run) == len(logs) * len(PIPES) * 2
+    assert list(df.columns[:10]) == [
+        "log_id",
+        "scenario",
+        "participant",
+        "trial",
+        "condition",
+        "pipeline",
+        "seed",
+        "metric",
+        "value",
+        "unit",
+    ]
+    assert (df["scenario"] == "reaching").all()
+
+
+def test_the_statistics_find_the_conflict_difference(compared):
+    summary = json.loads((compared / "summary.json").read_text())
+    assert summary["unit"] == "participant"
+    conflict = summary["metrics"]["conflict_fraction"]
+    means = {c["pipeline"]: c["mean"] for c in conflict["cells"]}
+    assert means["complementary-goal"] < 0.2 < 0.75 < means["nearest-goal"]
+    assert conflict["test"]["test"] in ("paired t", "Wilcoxon")
+    assert all(c["n"] == 4 for c in conflict["cells"])  # four participants, each counted once
+    # the hand's motion is the log's own: the same under both pipelines, so no test is run
+    assert summary["metrics"]["hand_path_length"]["test"]["test"] == "none"
+    # no robot pose in these logs: proximity metrics are not applicable and left out
+    assert "min_hand_robot_distance" not in summary["metrics"]
+
+
+def test_html_is_self_contained_and_markdown_links_figures(compared):
+    page = (compared / "report.html").read_text()
+    assert page.count("data:image/png;base64,") >= 3 and "src='figures/" not in page
+    md = (compared / "report.md").read_text()
+    assert "## intent" in md and "(figures/conflict_fraction-bar.png)" in md
+    assert (compared / "figures" / "conflict_fraction-bar.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "## Provenance" in md and "reaching-p01-t001.mcap" in md  # the inputs, with their hashes
+
+
+def test_report_rebuilds_identically_from_stored_results(compared):
+    before = {
+        p.name: p.read_bytes()
+        for p in (compared / "report.md", compared / "report.html", compared / "summary.json")
+    }
+    res = runner.invoke(app, ["report", str(compared)])
+    assert res.exit_code == 0, res.output
+    after = {
+        p.name: p.read_bytes()
+        for p in (compared / "report.md", compared / "report.html", compared / "summary.json")
+    }
+    assert before == after
+
+
+def test_report_of_a_directory_without_results_is_a_clear_error(tmp_path):
+    res = runner.invoke(app, ["report", str(tmp_path)])
+    assert res.exit_code == 2 and "no metrics.parquet" in res.output
+
+
+def test_preset_shrunk_says_so(tmp_path):
+    md, _ = run_preset("reaching-baselines", tmp_path, participants=3, trials=1, progress=False)
+    text = md.read_text()
+    assert "shrunk**: yes: 3 of 8 participants, 1 of 5 trials" in text
+    design = json.loads((tmp_path / "design.json").read_text())
+    assert design["preset"] == "reaching-baselines" and len(design["provenance"]["inputs"]) == 3
+    with pytest.raises(ValueError, match="only shrink"):
+        run_preset("reaching-baselines", tmp_path / "x", participants=99)
+
+
+def test_closed_loop_comparison_differs_between_pipelines(logs, tmp_path):
+    run_comparison(logs[:6], PIPES, tmp_path, closed_loop=True, progress=False)
+    df = pd.read_parquet(tmp_path / "metrics.parquet")
+    robot = df[df["metric"] == "robot_path_length"].groupby("pipeline")["value"].mean()
+    assert robot.notna().all() and robot["nearest-goal"] != robot["complementary-goal"]
+
+
+def test_compare_cli_and_presets_list(tmp_path, logs):
+    res = runner.invoke(
+        app,
+        [
+            "compare",
+            "--logs",
+            str(logs[0].parent),
+            "--pipelines",
+            "nearest-goal,nope",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert res.exit_code == 2 and "unknown pipeline 'nope'" in res.output
+    res = runner.invoke(app, ["presets"])
+    assert "reaching-baselines:" in res.output
