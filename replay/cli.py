@@ -312,9 +312,19 @@ def compare(
     executor: Executor = "serial",
     workers: Annotated[int, typer.Option(help="Dask workers for a local cluster.")] = 2,
     scheduler: Annotated[str | None, typer.Option(help="Address of a running Dask scheduler.")] = None,
+    questionnaire: Annotated[
+        Path | None, typer.Option(help="CSV of answers: participant, condition, item, score.")
+    ] = None,
+    scales: Annotated[
+        Path | None, typer.Option(help="TOML of custom scales (items, reverse, min, max).")
+    ] = None,
 ) -> None:
     """Every log against every pipeline with the same seeds; metrics, statistics and a report."""
     from .report import find_logs, run_comparison, run_preset
+    from .report.compare import attach_questionnaire
+
+    if questionnaire is not None:  # checked and stored first, so that the report includes it
+        attach_questionnaire(out, questionnaire, scales)
 
     if executor not in ("serial", "dask"):
         raise ValueError(f"--executor must be serial or dask, not {executor!r}")

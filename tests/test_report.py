@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from replay.cli import app
 from replay.readers.writers import write_log
-from replay.report import run_comparison, run_preset
+from replay.report import build_report, run_comparison, run_preset
 from replay.scenarios import synthesize_logs
 
 runner = CliRunner()
@@ -129,3 +129,54 @@ def test_compare_cli_and_presets_list(tmp_path, logs):
     assert res.exit_code == 2 and "unknown pipeline 'nope'" in res.output
     res = runner.invoke(app, ["presets"])
     assert "reaching-baselines:" in res.output
+
+
+def test_questionnaire_scales_reverse_coding_and_paired_test(compared, tmp_path):
+    import shutil
+
+    out = tmp_path / "q"
+    shutil.copytree(compared, out)
+    rows = ["participant,condition,item,score"]
+    rng = __import__("numpy").random.default_rng(0)
+    for p in range(1, 9):
+        for cond, base in (("nearest-goal", 3), ("complementary-goal", 6)):
+            for item in ("t1", "t2"):
+                rows.append(f"{p},{cond},{item},{base + int(rng.integers(0, 2))}")
+            rows.append(f"{p},{cond},t3,{8 - base}")  # a reversed item: low when trust is high
+            rows.append(f"{p},{cond},reliable,{base}")
+    (tmp_path / "answers.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "scales.toml").write_text(
+        '[scale.trust]\nitems = ["t1", "t2", "t3"]\nreverse = ["t3"]\nmin = 1\nmax = 7\n'
+    )
+    from replay.report.compare import attach_questionnaire
+
+    attach_questionnaire(out, tmp_path / "answers.csv", tmp_path / "scales.toml")
+    build_report(out)
+    q = json.loads((out / "questionnaire_summary.json").read_text())
+    trust = q["scales"]["trust"]
+    means = {c["pipeline"]: c["mean"] for c in trust["cells"]}
+    # reverse-coded t3 is 8 - (8 - base) = base: the scale's mean is the base plus the items' noise
+    assert 3 <= means["nearest-goal"] < 4 and 6 <= means["complementary-goal"] < 7
+    assert trust["reversed"] == ["t3"] and trust["test"]["stars"] in ("*", "**", "***")
+    assert q["scales"]["rosas_competence"]["test"]["report"] == "every difference is 3"
+    assert q["scales"]["rosas_competence"]["items"] == ["reliable"]
+    md = (out / "report.md").read_text()
+    assert "## Questionnaires" in md and "| trust | 3 (1 reversed)" in md
+    assert "<h2>Questionnaires</h2>" in (out / "report.html").read_text()
+
+
+def test_bad_questionnaire_is_a_clear_error(tmp_path):
+    (tmp_path / "a.csv").write_text("participant,condition,item,score\n1,A,x,3\n1,B,x,high\n")
+    res = runner.invoke(
+        app,
+        [
+            "compare",
+            "--preset",
+            "reaching-baselines",
+            "--out",
+            str(tmp_path / "o"),
+            "--questionnaire",
+            str(tmp_path / "a.csv"),
+        ],
+    )
+    assert res.exit_code == 2 and "row 3, column score: not a number: 'high'" in res.output

@@ -165,7 +165,33 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
             figures[f"{name}-paired.png"] = paired_figure(name, agg, summary["pipelines"], unit)
             figures[f"{name}-dist.png"] = distribution_figure(name, df, summary["pipelines"])
     refs = _references(design, summary)
-    return write_documents(d, design, summary, figures, refs)
+    return write_documents(d, design, summary, figures, refs, _questionnaire(d))
+
+
+def _questionnaire(d: Path) -> list[str] | None:
+    """The questionnaire section, when answers were stored with the results."""
+    from .questionnaire import BUILT_IN, load_answers, load_scales, markdown, summarise_answers
+
+    if not (d / "questionnaire.csv").is_file():
+        return None
+    answers = load_answers(d / "questionnaire.csv")
+    custom = load_scales(d / "scales.toml") if (d / "scales.toml").is_file() else []
+    result = summarise_answers(answers, list(BUILT_IN.values()) + custom)
+    (d / "questionnaire_summary.json").write_text(json.dumps(result, indent=2, sort_keys=True, default=float))
+    return markdown(result)
+
+
+def attach_questionnaire(out: Path, answers: Path, scales: Path | None = None) -> None:
+    """Store questionnaire answers (and custom scales) with the results, checked first."""
+    from .questionnaire import load_answers, load_scales
+
+    load_answers(answers)
+    if scales is not None:
+        load_scales(scales)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "questionnaire.csv").write_bytes(Path(answers).read_bytes())
+    if scales is not None:
+        (out / "scales.toml").write_bytes(Path(scales).read_bytes())
 
 
 def _references(design: dict, summary: dict) -> list[dict]:

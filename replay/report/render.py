@@ -135,12 +135,26 @@ def _html_table(rows: list[list[str]]) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def _md_to_html_table(lines: list[str]) -> str:
+    """A Markdown pipe table (header, rule, rows) as an HTML table."""
+    rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines if ln.startswith("|")]
+    head, body = rows[0], rows[2:]
+    return (
+        "<table><thead><tr>"
+        + "".join(f"<th>{html.escape(h)}</th>" for h in head)
+        + "</tr></thead><tbody>"
+        + "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
+        + "</tbody></table>"
+    )
+
+
 def write_documents(
     out: Path,
     design: dict[str, Any],
     summary: dict[str, Any],
     figures: dict[str, bytes],
     references: list[dict] | None = None,
+    questionnaire: list[str] | None = None,
 ) -> tuple[Path, Path]:
     """``report.md`` (figures as files) and ``report.html`` (figures embedded)."""
     fig_dir = out / "figures"
@@ -216,6 +230,9 @@ def write_documents(
                 + "</tr>"
             )
         htm.append("</table>")
+    if questionnaire:
+        md += questionnaire
+        htm += ["<h2>Questionnaires</h2>", _md_to_html_table(questionnaire)]
     prov = design.get("provenance", {})
     md += ["", "## Provenance", "", "```", *(f"{k}: {v}" for k, v in prov.items()), "```"]
     htm.append(

@@ -55,11 +55,20 @@ def test_between(agg: pd.DataFrame, metric: str, pipelines: list[str]) -> dict[s
     wide = wide.reindex(columns=pipelines).dropna()
     if len(wide) < 3 or wide.shape[1] < 2:
         return None
-    if np.allclose(wide.to_numpy(), wide.to_numpy()[:, :1]):
+    values = wide.to_numpy()
+    if np.allclose(values, values[:, :1]):
         return {
             "test": "none",
             "why": "the pipelines give identical values",
             "report": "identical",
+            "stars": "",
+        }
+    if np.allclose(np.ptp(np.diff(values, axis=1), axis=0), 0):
+        # every unit differs by the same amount: no spread, so no test can say anything
+        return {
+            "test": "none",
+            "why": "the paired differences do not vary",
+            "report": "constant difference",
             "stars": "",
         }
     if wide.shape[1] == 2:
