@@ -90,8 +90,20 @@ def test_rows_per_trial_segment_and_window():
     segs = [Segment(0, 1_000_000_000, "WH", "expert"), Segment(1_000_000_000, 2_000_000_000, "CD", "expert")]
     run = run_of(hand, segments=segs)
     rows = evaluate(run, ["hand_path_length"])
-    assert rows == [{"log_id": "x", "scenario": "", "participant": 1, "trial": 2, "condition": "",
-                     "pipeline": "p", "seed": 3, "metric": "hand_path_length", "value": rows[0]["value"], "unit": "m"}]
+    assert rows == [
+        {
+            "log_id": "x",
+            "scenario": "",
+            "participant": 1,
+            "trial": 2,
+            "condition": "",
+            "pipeline": "p",
+            "seed": 3,
+            "metric": "hand_path_length",
+            "value": rows[0]["value"],
+            "unit": "m",
+        }
+    ]
     per_seg = evaluate(run, ["hand_path_length"], per="segment")
     assert [r["segment"] for r in per_seg] == ["WH", "CD"]
     assert per_seg[0]["value"] == pytest.approx(0.099, rel=1e-3)  # 100 samples, 99 steps of 1 mm
@@ -104,9 +116,18 @@ def test_rows_per_trial_segment_and_window():
 
 def test_registry_has_units_families_directions_and_definitions():
     ms = metrics()
-    assert {"task_completion_time", "idle_time_human", "idle_time_robot", "min_hand_robot_distance",
-            "mean_hand_robot_distance", "mean_interaction_force", "peak_interaction_force", "hand_path_length",
-            "robot_path_length", "hand_rms_jerk"} <= set(ms)
+    assert {
+        "task_completion_time",
+        "idle_time_human",
+        "idle_time_robot",
+        "min_hand_robot_distance",
+        "mean_hand_robot_distance",
+        "mean_interaction_force",
+        "peak_interaction_force",
+        "hand_path_length",
+        "robot_path_length",
+        "hand_rms_jerk",
+    } <= set(ms)
     for m in ms.values():
         assert m.unit and m.family and len(m.definition) > 20
     assert ms["min_hand_robot_distance"].direction == "higher is better"
