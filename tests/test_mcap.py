@@ -235,3 +235,16 @@ def test_open_raw_detects_by_content_not_suffix(tmp_path, written):
     renamed = tmp_path / "really_mcap.bag"
     shutil.copy(written, renamed)
     assert open_raw(renamed).format == "mcap"
+
+
+def test_payload_that_does_not_decode_names_the_topic(tmp_path):
+    path = tmp_path / "p.mcap"
+    payloads = _wrench_payloads(20)
+    payloads[15] = payloads[15][:-10]  # cut short: the container is fine, the message is not
+    _write_raw(path, CompressionType.ZSTD, True, payloads)
+    with pytest.raises(LogReadError, match=r"topic /ft: message \d+: payload too short"):
+        open_log(path)
+    salvaged = open_log(path, salvage=True)
+    assert 0 < len(salvaged["ft"]) < 20
+    np.testing.assert_array_equal(salvaged["ft"].column("fx"), np.arange(len(salvaged["ft"])))
+    assert any("payload too short" in w for w in salvaged.warnings)

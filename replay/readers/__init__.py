@@ -13,7 +13,7 @@ from typing import Any
 
 from ..log import Log
 from .assemble import Assembler, topic_table
-from .errors import LogReadError
+from .errors import Damaged, LogReadError
 from .mapping_spec import MappingSpec, load_mapping
 from .raw import RawLog
 
@@ -119,13 +119,7 @@ def _read(path, spec, salvage, rate_hz, time_range=None) -> tuple[Log, Assembler
     try:
         for batch in raw.batches:
             asm.add(batch)
-    except LogReadError:
-        raise
-    except Exception as exc:  # Damaged from decoding, raised by the assembler
-        from .errors import Damaged
-
-        if not isinstance(exc, Damaged):
-            raise
+    except Damaged as exc:  # a payload that does not decode as its type
         if not salvage:
             raise LogReadError(path, exc.place, exc.problem) from None
         raw.warnings.append(f"{exc.place}: {exc.problem}; dropped from there on")
