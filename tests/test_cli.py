@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -100,3 +101,26 @@ def test_every_command_has_help():
     for cmd in ("inspect", "convert", "bench", "demo"):
         res = runner.invoke(app, [cmd, "--help"])
         assert res.exit_code == 0 and "Usage" in res.output
+
+
+def test_tf_messages_become_one_stream_per_child_frame():
+    from rosbags.highlevel import AnyReader
+
+    path = real("ros1", "example.bag")
+    # the reference: every transform in /tf and /tf_static, by child frame, read with rosbags
+    ref: dict[str, list] = {}
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic in ("/tf", "/tf_static")]
+        for conn, _, raw in reader.messages(connections=conns):
+            for tr in reader.deserialize(raw, conn.msgtype).transforms:
+                ref.setdefault(tr.child_frame_id.lstrip("/"), []).append(
+                    (tr.header.frame_id, tr.transform.translation.x, tr.transform.rotation.w)
+                )
+    log = open_log(path)
+    tf = {n[3:]: log[n] for n in log.streams if n.startswith("tf/")}
+    assert set(tf) == set(ref)
+    for child, rows in ref.items():
+        s = tf[child]
+        assert s.columns == ("x", "y", "z", "qx", "qy", "qz", "qw") and s.frame == rows[0][0]
+        assert sorted(s.column("x")) == sorted(r[1] for r in rows)
+        assert sorted(s.column("qw")) == sorted(r[2] for r in rows)

@@ -248,3 +248,61 @@ def test_payload_that_does_not_decode_names_the_topic(tmp_path):
     assert 0 < len(salvaged["ft"]) < 20
     np.testing.assert_array_equal(salvaged["ft"].column("fx"), np.arange(len(salvaged["ft"])))
     assert any("payload too short" in w for w in salvaged.warnings)
+
+
+def test_ros1msg_channels_in_mcap(tmp_path):
+    ros1 = get_typestore(Stores.ROS1_NOETIC)
+    T = ros1.types
+    text, _ = ros1.generate_msgdef("geometry_msgs/msg/TwistStamped", ros_version=1)
+    path = tmp_path / "r1.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros1", library="test")
+        sid = w.register_schema("geometry_msgs/TwistStamped", "ros1msg", text.encode())
+        ch = w.register_channel("/cmd", "ros1", sid)
+        for i in range(5):
+            h = T["std_msgs/msg/Header"](seq=i, stamp=T["builtin_interfaces/msg/Time"](2, i), frame_id="base")
+            v = T["geometry_msgs/msg/Vector3"]
+            msg = T["geometry_msgs/msg/TwistStamped"](
+                h, T["geometry_msgs/msg/Twist"](v(i, 0, 0), v(0, 0, -i))
+            )
+            w.add_message(
+                ch,
+                log_time=i,
+                data=bytes(ros1.serialize_ros1(msg, "geometry_msgs/msg/TwistStamped")),
+                publish_time=i,
+            )
+        w.finish()
+    s = open_log(path)["cmd"]
+    assert s.columns == ("vx", "vy", "vz", "wx", "wy", "wz") and s.frame == "base"
+    np.testing.assert_array_equal(s.column("vx"), np.arange(5))
+    np.testing.assert_array_equal(s.column("wz"), -np.arange(5))
+    np.testing.assert_array_equal(s.t_ns, 2_000_000_000 + np.arange(5))
+
+
+def test_stamps_going_back_repeating_or_pausing_are_reported_not_changed(tmp_path):
+    from replay.log import WRENCH_COLUMNS, Log, Stream
+
+    t = np.array([0, 1, 2, 2, 1, 3, 4, 5, 6, 7, 8, 9, 60], dtype=np.int64) * 10_000_000 + 10**9
+    s = Stream("w", t, np.arange(len(t) * 6, dtype=float).reshape(-1, 6), WRENCH_COLUMNS)
+    path = tmp_path / "odd.mcap"
+    write_mcap(Log.from_streams([s]), path)
+    back = open_log(path, mapping=None)
+    np.testing.assert_array_equal(back["w"].t_ns, t)  # kept as recorded
+    text = " ".join(back.warnings)
+    assert "go backwards (first at sample 4)" in text and "1 duplicate" in text and "gaps" in text
+
+
+def test_windows_add_up_to_the_whole_log(tmp_path):
+    from replay.log import concat_streams
+    from replay.readers import iter_windows
+
+    log = comanipulation_like(6.0, seed=2)
+    path = tmp_path / "w.mcap"
+    write_mcap(log, path)
+    windows = list(iter_windows(path, 1.0))
+    assert len(windows) >= 6
+    for name in log.streams:
+        joined = concat_streams([w.log[name] for w in windows])
+        np.testing.assert_array_equal(joined.t_ns, log[name].t_ns)
+        np.testing.assert_array_equal(joined.values, log[name].values)

@@ -40,8 +40,19 @@ class Topic:
 
     topic: str
     msgtype: str
-    t_ns: np.ndarray
+    t_ns: np.ndarray  # the samples' own times (the header stamps of stamped types)
     payloads: list[bytes]
+
+    @property
+    def log_ns(self) -> np.ndarray:
+        """The recorder's log time to write: never decreasing within a topic, so that readers,
+        which order by log time, keep the samples in the order they were recorded. For stamped
+        types a stamp that goes backwards survives in the header; a headerless type has only
+        the log time, so it carries the sample's own time and such a stream is re-ordered on
+        reading (with a warning)."""
+        if self.msgtype in STAMPED_TYPES.values() or self.msgtype == JOINT_STATE:
+            return np.maximum.accumulate(self.t_ns) if len(self.t_ns) else self.t_ns
+        return self.t_ns
 
 
 def msgtype_for(stream: Stream) -> str:

@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterable
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from ..log import Log, Stream
@@ -41,12 +42,19 @@ def _atomic(target: Path, directory: bool = False):
 
 
 def _in_time_order(topics: list[Topic]):
-    """(log time, topic index, payload) over all topics, merged by time (stable by topic)."""
+    """(log time, topic index, payload) over all topics, merged by log time (ties by topic).
+
+    Each topic keeps its own order: the merge key is the running maximum of its log times,
+    which is what heapq.merge needs (sorted inputs) even when a headerless stream's times
+    go backwards."""
 
     def one(i: int, t: Topic):
-        return ((int(ts), i, p) for ts, p in zip(t.t_ns, t.payloads, strict=True))
+        log = t.log_ns
+        key = np.maximum.accumulate(log) if len(log) else log
+        return ((int(k), i, int(ts), p) for k, ts, p in zip(key, log, t.payloads, strict=True))
 
-    return heapq.merge(*(one(i, t) for i, t in enumerate(topics)), key=lambda x: (x[0], x[1]))
+    merged = heapq.merge(*(one(i, t) for i, t in enumerate(topics)), key=lambda x: (x[0], x[1]))
+    return ((ts, i, p) for _, i, ts, p in merged)
 
 
 class McapWriter:
