@@ -1,0 +1,432 @@
+"""Sweeps: many (log × pipeline × seed) open-loop jobs, run serially or on a Dask cluster.
+
+Each job writes its own folder ``out_dir/<key>/``: ``outputs.parquet`` and ``manifest.json``
+(``save_run``) and ``rows.json`` (the evaluate rows). The sweep then writes
+``results.parquet`` / ``results.csv`` (the rows of every job, jobs in the order given, which
+for ``plan`` is a fixed sorted order) and ``sweep.json`` (jobs and statuses). Nothing written
+depends on which process ran a job or when it finished, so a serial and a Dask sweep give
+byte-identical files, and a resumed sweep gives the same table as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+import statistics
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from . import __version__
+from .run import Run, RunConfig, sha256_file
+
+ROWS = "rows.json"
+# job columns lead the combined table; the evaluate rows' columns follow, in first-seen order
+JOB_COLUMNS = ("job", "log", "pipeline", "params", "seed", "rate_hz", "status", "error")
+SWEEP_FILES = ("results.parquet", "results.csv", "sweep.json")
+Evaluate = Callable[[Run], "list[dict] | dict"]
+
+
+def _input_digest(path: str) -> str:
+    """sha256 of a log file (or bag directory); a missing one still gets a key, and fails when run."""
+    try:
+        return sha256_file(path)
+    except OSError:
+        return f"unreadable:{path}"
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work: replay ``log`` through ``pipeline`` (with ``params``) at ``rate_hz``.
+
+    ``params`` may be given as a mapping; it is kept as sorted ``(name, value)`` pairs so that
+    a Job is hashable. ``vectorised=False`` takes the engine's step-by-step path (same outputs).
+    """
+
+    log: str
+    pipeline: str
+    seed: int = 0
+    rate_hz: float = 100.0
+    params: tuple = ()
+    vectorised: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "log", str(self.log))
+        object.__setattr__(self, "params", tuple(sorted(dict(self.params).items())))
+
+    def key(self, input_sha256: str | None = None) -> str:
+        """Stable id from the input's bytes (not its path), the configuration and the package
+        version; names the job's folder, so a changed input or version never reuses old output."""
+        spec = {
+            "input": input_sha256 or _input_digest(self.log),
+            "pipeline": self.pipeline,
+            "params": [list(p) for p in self.params],
+            "seed": self.seed,
+            "rate_hz": float(self.rate_hz),
+            "vectorised": self.vectorised,
+            "version": __version__,
+        }
+        text = json.dumps(spec, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class JobResult:
+    """What a job gave: its rows (from ``evaluate``), or the one-line error that stopped it."""
+
+    key: str
+    job: Job
+    status: str  # "ok", "skipped" (done before; rows re-read) or "error"
+    error: str = ""
+    out_dir: str = ""
+    rows: list[dict] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """Every job's result, in job order, and the combined table as written."""
+
+    results: list[JobResult]  # in job order
+    table: pd.DataFrame
+    out_dir: Path
+    timings: dict[str, float]  # startup_s / close_s (Dask cluster or client), total_s
+
+    def statuses(self) -> list[str]:
+        return [r.status for r in self.results]
+
+
+def plan(
+    logs: Sequence[str | Path],
+    pipelines: Sequence[str],
+    seeds: Sequence[int],
+    rate_hz: float = 100.0,
+    vectorised: bool = True,
+) -> list[Job]:
+    """Every (log, pipeline, seed) combination, sorted by log path, pipeline name, seed."""
+    return [
+        Job(log, name, int(seed), rate_hz, vectorised=vectorised)
+        for log in sorted({str(p) for p in logs})
+        for name in sorted(set(pipelines))
+        for seed in sorted(set(seeds))
+    ]
+
+
+def default_evaluate(run: Run) -> list[dict]:
+    """The demo's one row per run: who and what, and the intent metrics."""
+    from .demo import outcome
+
+    return [outcome(run)]
+
+
+def _plain(rows: list[dict] | dict) -> list[dict]:
+    """Rows as JSON data: numpy scalars become Python ones, so that fresh rows and rows re-read
+    from ``rows.json`` on resume are the same values (NaN is kept, as Python's json allows)."""
+
+    def conv(v: Any) -> Any:
+        if isinstance(v, np.generic | np.ndarray):
+            return v.tolist()
+        raise TypeError(f"an evaluate row holds a {type(v).__name__}, which is not JSON data")
+
+    rows = [rows] if isinstance(rows, Mapping) else list(rows)
+    return json.loads(json.dumps([dict(r) for r in rows], default=conv))
+
+
+def _write_atomic(path: Path, data: bytes | str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+    os.replace(tmp, path)
+
+
+def _one_line(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+
+
+def run_job(job: Job, out_dir: str | Path, evaluate: Evaluate | None = None) -> JobResult:
+    """Run one job into ``out_dir/<key>/``. Never raises: a failure is an ``error`` result."""
+    from .engine import run_open_loop
+    from .pipelines import make_pipeline
+    from .readers import open_log
+    from .run import save_run
+
+    key = job.key()
+    folder = Path(out_dir) / key
+    try:
+        pipeline = make_pipeline(job.pipeline, **dict(job.params))
+        run = run_open_loop(open_log(job.log), pipeline, job.rate_hz, job.seed, vectorised=job.vectorised)
+        save_run(run, folder, inputs=[job.log])
+        rows = _plain((evaluate or default_evaluate)(run))
+        # written last: with the manifest it marks the job as done for resume
+        _write_atomic(folder / ROWS, json.dumps(rows, indent=1) + "\n")
+        return JobResult(key, job, "ok", "", str(folder), rows)
+    except Exception as exc:  # any failure of one job is that job's result, not the sweep's
+        return JobResult(key, job, "error", _one_line(exc), str(folder), [])
+
+
+def _finished(job: Job, key: str, folder: Path, input_sha: str) -> JobResult | None:
+    """The saved result of ``job`` if its folder holds a complete, matching run, else None."""
+    from .pipelines import make_pipeline
+
+    try:
+        manifest = json.loads((folder / "manifest.json").read_text())
+        params = dict(make_pipeline(job.pipeline, **dict(job.params)).params)  # defaults filled in
+        config = dataclasses.asdict(RunConfig(job.pipeline, job.seed, job.rate_hz, "open", params))
+        expected = json.loads(json.dumps(config, default=str))  # as the manifest holds it
+        matches = (
+            manifest["inputs"] == {Path(job.log).name: input_sha}
+            and manifest["config"] == expected
+            and manifest["version"] == __version__
+            and manifest["outputs"]["outputs.parquet"] == sha256_file(folder / "outputs.parquet")
+        )
+        if not matches:
+            return None
+        rows = json.loads((folder / ROWS).read_text())
+    except (OSError, ValueError, KeyError, TypeError):  # missing or half-written: run it again
+        return None
+    return JobResult(key, job, "skipped", "", str(folder), rows)
+
+
+def local_cluster(workers: int = 2) -> Any:
+    """A ``distributed.LocalCluster`` of ``workers`` single-thread processes on loopback, quiet."""
+    from distributed import LocalCluster
+
+    return LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,  # the jobs are CPU-bound Python: one process per core
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        # without a dashboard the scheduler still serves /health etc., by default on port 8787;
+        # any free loopback port spares a "port in use" warning when two clusters run at once
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        silence_logs=logging.ERROR,
+        # the workers' statistical profiler samples each task every 10 ms: a few per cent of a
+        # CPU-bound job, for a profile nobody reads here (passed to each worker by its nanny)
+        config={"distributed.worker.profile.enabled": False},
+    )
+
+
+@contextlib.contextmanager
+def _client(scheduler: str | None, workers: int) -> Iterator[Any]:
+    from distributed import Client
+
+    if scheduler:
+        with Client(scheduler) as client:
+            yield client
+        return
+    with local_cluster(workers) as cluster, Client(cluster) as client:
+        yield client
+
+
+def _run_dask(
+    todo: dict[str, Job], out_dir: Path, evaluate, workers, scheduler, timings
+) -> Iterator[tuple[str, JobResult]]:
+    from distributed import as_completed
+
+    t0 = time.perf_counter()
+    with _client(scheduler, workers) as client:
+        timings["startup_s"] = time.perf_counter() - t0
+        jobs = list(todo.values())
+        # explicit keys from Job.key: deterministic task names; pure=False so nothing is cached by value
+        futures = client.map(
+            run_job,
+            jobs,
+            key=[f"replay-job-{k}" for k in todo],
+            pure=False,
+            out_dir=out_dir,
+            evaluate=evaluate,
+        )
+        by_future = dict(zip(futures, todo.items(), strict=True))
+        for fut in as_completed(futures):
+            key, job = by_future[fut]
+            try:
+                yield key, fut.result()
+            except Exception as exc:  # the worker died or the result could not be sent back
+                yield key, JobResult(key, job, "error", _one_line(exc), str(out_dir / key), [])
+        t0 = time.perf_counter()
+    timings["close_s"] = time.perf_counter() - t0
+
+
+def run_sweep(
+    jobs: Sequence[Job],
+    out_dir: str | Path,
+    executor: str = "serial",
+    workers: int = 2,
+    scheduler: str | None = None,
+    resume: bool = True,
+    progress: bool = True,
+    evaluate: Evaluate | None = None,
+) -> SweepResult:
+    """Run ``jobs`` (``executor`` "serial" or "dask") and write the combined table and ``sweep.json``.
+
+    With "dask", ``scheduler`` is the address of a running scheduler; without it a local
+    cluster of ``workers`` processes is started and closed. ``evaluate`` must then be
+    picklable, and log paths valid on the workers. With ``resume``, jobs whose folder holds a
+    matching finished run are skipped and their saved rows reused.
+    """
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    if executor not in ("serial", "dask"):
+        raise ValueError(f"executor must be 'serial' or 'dask', not {executor!r}")
+    t_start = time.perf_counter()
+    out = Path(out_dir).resolve()  # workers may not share our working directory
+    out.mkdir(parents=True, exist_ok=True)
+    digests = {log: _input_digest(log) for log in sorted({j.log for j in jobs})}  # hash each file once
+    keys = [j.key(digests[j.log]) for j in jobs]
+    done: dict[str, JobResult] = {}
+    todo: dict[str, Job] = {}  # by key: identical jobs (same bytes, config) run once
+    for key, job in zip(keys, jobs, strict=True):
+        if key in done or key in todo:
+            continue
+        found = _finished(job, key, out / key, digests[job.log]) if resume else None
+        if found is not None:
+            done[key] = found
+        else:
+            todo[key] = job
+    timings = {"startup_s": 0.0, "close_s": 0.0}
+    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
+    with Progress(*columns, console=Console(stderr=True), disable=not progress) as bar:
+        task = bar.add_task(f"{executor} sweep", total=len(done) + len(todo), completed=len(done))
+        if executor == "serial" or not todo:  # nothing to run: no cluster to start
+            stream = ((key, run_job(job, out, evaluate)) for key, job in todo.items())
+        else:
+            stream = _run_dask(todo, out, evaluate, workers, scheduler, timings)
+        # by the planned key: a log rewritten while the sweep runs gives its result another key
+        for key, res in stream:
+            done[key] = res
+            bar.advance(task)
+    results = [dataclasses.replace(done[k], job=j) for k, j in zip(keys, jobs, strict=True)]
+    table = _write_outputs(results, out)
+    timings["total_s"] = time.perf_counter() - t_start
+    return SweepResult(results, table, out, timings)
+
+
+def _write_outputs(results: list[JobResult], out: Path) -> pd.DataFrame:
+    """``results.parquet``, ``results.csv`` and ``sweep.json``: functions of the results' content
+    and order only (no timestamps, hosts or worker names), so the same sweep gives the same bytes."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    records, extra = [], {}
+    for r in results:
+        base = {
+            "job": r.key,
+            "log": r.job.log,
+            "pipeline": r.job.pipeline,
+            "params": json.dumps(dict(r.job.params), sort_keys=True, default=str),
+            "seed": r.job.seed,
+            "rate_hz": float(r.job.rate_hz),
+            "status": "error" if r.status == "error" else "ok",  # a resumed job is as good as a fresh one
+            "error": r.error or None,
+        }
+        for row in r.rows or [{}]:
+            extra.update(dict.fromkeys(k for k in row if k not in base))
+            records.append({**base, **{k: v for k, v in row.items() if k not in base}})
+    table = pd.DataFrame.from_records(records, columns=[*JOB_COLUMNS, *extra])
+    buf = pa.BufferOutputStream()
+    pq.write_table(pa.Table.from_pandas(table, preserve_index=False), buf)
+    _write_atomic(out / "results.parquet", buf.getvalue().to_pybytes())
+    _write_atomic(out / "results.csv", table.to_csv(index=False, lineterminator="\n"))
+    sweep = {
+        "package": "hrc-replay",
+        "version": __version__,
+        "jobs": [
+            {**dataclasses.asdict(r.job), "key": r.key, "status": r.status, "error": r.error} for r in results
+        ],
+    }
+    _write_atomic(out / "sweep.json", json.dumps(sweep, indent=2, sort_keys=True, default=str) + "\n")
+    return table
+
+
+def _steal() -> tuple[int, int]:
+    """(stolen, total) CPU ticks so far, from /proc/stat on Linux; (0, 0) elsewhere."""
+    try:
+        ticks = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]]
+    except (OSError, ValueError):
+        return 0, 0
+    return ticks[7], sum(ticks)
+
+
+def bench_sweep(
+    n_jobs: int = 40,
+    workers: int = 2,
+    workdir: str | Path | None = None,
+    repeats: int = 3,
+    rate_hz: float = 500.0,
+) -> dict[str, Any]:
+    """Serial against a ``workers``-process local Dask cluster on the same ``n_jobs`` jobs.
+
+    Jobs are synthetic reaching trials (two per participant) × ``nearest-goal`` /
+    ``complementary-goal`` on the engine's step-by-step path, about 0.2 s each at 500 Hz.
+    Serial, Dask and a warm process pool alternate ``repeats`` times; medians are reported.
+    ``dask_s`` is the whole ``run_sweep`` call, cluster start and close included
+    (``startup_s`` alone too). ``pool_s`` (a ``ProcessPoolExecutor`` started beforehand) is
+    what plain processes gain on this machine right now, the ceiling for Dask; ``steal`` is
+    the share of CPU time the hypervisor gave to other virtual machines meanwhile.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from .readers.writers import write_mcap
+    from .scenarios.reaching import synthesize
+
+    spawn = multiprocessing.get_context("spawn")  # as Dask's workers: no fork of a threaded process
+    with (
+        tempfile.TemporaryDirectory(prefix="replay-bench-") as tmp,
+        ProcessPoolExecutor(workers, mp_context=spawn) as pool,
+    ):
+        root = Path(workdir) if workdir is not None else Path(tmp)
+        (root / "logs").mkdir(parents=True, exist_ok=True)
+        logs = []
+        for participant in range(1, -(-n_jobs // 4) + 1):  # two trials each, two pipelines per log
+            for trial in (1, 2):
+                logs.append(root / "logs" / f"reaching-p{participant:02d}-t{trial}.mcap")
+                write_mcap(synthesize(participant, trial, seed=0), logs[-1])
+        jobs = plan(logs, ("nearest-goal", "complementary-goal"), [0], rate_hz, vectorised=False)[:n_jobs]
+        list(pool.map(run_job, jobs[: 2 * workers], [root / "warm"] * 2 * workers))  # start, import
+        names = ("serial", "dask", "pool")
+        runs: dict[str, list[float]] = {k: [] for k in (*names, "startup")}
+        steal = {k: [0, 0] for k in names}
+        outputs = set()
+        for i in range(repeats):
+            for executor in names:
+                out = root / f"{executor}-{i}"
+                t0, s0 = time.perf_counter(), _steal()
+                if executor == "pool":
+                    statuses = [r.status for r in pool.map(run_job, jobs, [out] * len(jobs))]
+                else:
+                    res = run_sweep(jobs, out, executor, workers, resume=False, progress=False)
+                    statuses = res.statuses()
+                    outputs.add(tuple((out / n).read_bytes() for n in SWEEP_FILES))
+                    runs["startup"] += [res.timings["startup_s"]] if executor == "dask" else []
+                runs[executor].append(time.perf_counter() - t0)
+                steal[executor] = [a + b - c for a, b, c in zip(steal[executor], _steal(), s0, strict=True)]
+                if any(s != "ok" for s in statuses):
+                    raise RuntimeError(f"{executor}: bench jobs failed: {statuses}")
+    median = {k: statistics.median(v) for k, v in runs.items()}
+    return {
+        "jobs": len(jobs),
+        "workers": workers,
+        "serial_s": round(median["serial"], 3),
+        "dask_s": round(median["dask"], 3),
+        "startup_s": round(median["startup"], 3),
+        "speedup": round(median["serial"] / median["dask"], 3),
+        "identical": len(outputs) == 1,
+        "pool_s": round(median["pool"], 3),
+        "pool_speedup": round(median["serial"] / median["pool"], 3),
+        "steal": {k: round(a / b, 3) if b else None for k, (a, b) in steal.items()},
+        "runs_s": {k: [round(t, 3) for t in v] for k, v in runs.items()},
+    }
+
+
+__all__ = ["Job", "JobResult", "SweepResult", "bench_sweep", "local_cluster", "plan", "run_job", "run_sweep"]
