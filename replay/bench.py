@@ -203,7 +203,13 @@ def engine_benchmark(repeats: int, progress: bool) -> dict[str, Any]:
 
 
 def run_benchmarks(
-    duration_s: float = 60.0, repeats: int = 5, memory_hours: float = 1.0, progress: bool = True
+    duration_s: float = 60.0,
+    repeats: int = 5,
+    memory_hours: float = 1.0,
+    progress: bool = True,
+    sweep_jobs: int = 40,
+    sweep_repeats: int = 3,
+    sweep_rate_hz: float = 2000.0,
 ) -> dict[str, Any]:
     """Every benchmark section, as the JSON ``replay bench --json`` prints."""
     from . import __version__
@@ -219,6 +225,14 @@ def run_benchmarks(
         if progress:
             print("engine benchmark", file=sys.stderr)
         result["engine"] = engine_benchmark(repeats, progress)
+        if sweep_jobs > 0:
+            from .batch import bench_sweep
+
+            if progress:
+                print(f"sweep benchmark ({sweep_jobs} jobs, serial against 2 Dask workers)", file=sys.stderr)
+            result["sweep"] = bench_sweep(
+                sweep_jobs, 2, work / "sweep", repeats=sweep_repeats, rate_hz=sweep_rate_hz
+            )
         if memory_hours > 0:
             if progress:
                 print("memory benchmark", file=sys.stderr)
@@ -244,6 +258,13 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             f"{e['tick_hz']:.0f} Hz ticks):",
             f"  open loop, vectorised:   x{e['open_loop_x_realtime']} real time",
             f"  open loop, step by step: x{e['step_by_step_x_realtime']} real time",
+        ]
+    if "sweep" in result:
+        s = result["sweep"]
+        lines += [
+            f"sweep ({s['jobs']} jobs, {s['workers']} workers, median of {len(s['runs_s']['serial'])}):",
+            f"  serial {s['serial_s']} s, dask {s['dask_s']} s (start-up {s['startup_s']} s): x{s['speedup']}"
+            f"; warm process pool x{s['pool_speedup']}; identical files: {s['identical']}",
         ]
     if "memory" in result:
         m = result["memory"]

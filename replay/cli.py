@@ -150,12 +150,21 @@ def bench(
         float, typer.Option(help="Length of the long log for the peak-memory run (h); 0 skips it.")
     ] = 1.0,
     out: Annotated[Path | None, typer.Option(help="Also write the JSON to this file.")] = None,
+    sweep_jobs: Annotated[
+        int, typer.Option(help="Jobs of the serial-against-Dask sweep benchmark; 0 skips it.")
+    ] = 40,
+    sweep_repeats: Annotated[int, typer.Option(help="Runs of each sweep; the median is reported.")] = 3,
 ) -> None:
-    """Benchmarks: reader speed against mcap and rosbags, and peak memory on a long log."""
+    """Benchmarks: reader and engine speed, sweep speed-up on Dask, peak memory on a long log."""
     from .bench import run_benchmarks
 
     result = run_benchmarks(
-        duration_s=duration_s, repeats=repeats, memory_hours=memory_hours, progress=not json_out
+        duration_s=duration_s,
+        repeats=repeats,
+        memory_hours=memory_hours,
+        progress=not json_out,
+        sweep_jobs=sweep_jobs,
+        sweep_repeats=sweep_repeats,
     )
     text = json.dumps(result, indent=2, sort_keys=True)
     if out:

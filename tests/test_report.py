@@ -75,6 +75,8 @@ def test_html_is_self_contained_and_markdown_links_figures(compared):
     assert "## intent" in md and "(figures/conflict_fraction-bar.png)" in md
     assert (compared / "figures" / "conflict_fraction-bar.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "## Provenance" in md and "reaching-p01-t001.mcap" in md  # the inputs, with their hashes
+    assert "[reaching-p01-t001-nearest-goal.rrd](rrd/reaching-p01-t001-nearest-goal.rrd)" in md
+    assert (compared / "rrd" / "reaching-p01-t001-complementary-goal.rrd").stat().st_size > 1000
 
 
 def test_report_rebuilds_identically_from_stored_results(compared):

@@ -83,6 +83,8 @@ def run_comparison(
             for res in sweep.results
             if res.status == "error"
         ]
+        recordings = _recordings(out, [r for r in sweep.results if r.status != "error"])
+        design = {**(design or {}), "recordings": recordings}
     write_metrics(rows, out)
     df = pd.read_parquet(out / "metrics.parquet") if rows else pd.DataFrame()
     from .. import __version__
@@ -106,6 +108,24 @@ def run_comparison(
     }
     (out / "design.json").write_text(json.dumps(full, indent=2, sort_keys=True, default=str) + "\n")
     return build_report(out)
+
+
+def _recordings(out: Path, results: list) -> list[str]:
+    """rerun recordings of the first log's runs (seed 0, every pipeline), linked from the report."""
+    from ..run import load_run
+    from ..viz import run_to_rrd
+
+    if not results:
+        return []
+    first = min(r.job.log for r in results)
+    paths = []
+    for res in results:
+        if res.job.log == first and res.job.seed == 0:
+            rrd = out / "rrd" / f"{Path(first).stem}-{res.job.pipeline}.rrd"
+            rrd.parent.mkdir(parents=True, exist_ok=True)
+            run_to_rrd(load_run(res.out_dir, first), rrd)
+            paths.append(str(rrd.relative_to(out)))
+    return sorted(paths)
 
 
 def _closed_loop(logs, pipelines, seeds, out: Path) -> tuple[list[dict], list[dict]]:
