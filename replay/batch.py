@@ -227,6 +227,13 @@ def _client(scheduler: str | None, workers: int) -> Iterator[Any]:
         yield client
 
 
+def _size(path: str) -> int:
+    try:
+        return Path(path).stat().st_size
+    except OSError:
+        return 0
+
+
 def _run_dask(
     todo: dict[str, Job], out_dir: Path, evaluate, workers, scheduler, timings
 ) -> Iterator[tuple[str, JobResult]]:
@@ -235,17 +242,19 @@ def _run_dask(
     t0 = time.perf_counter()
     with _client(scheduler, workers) as client:
         timings["startup_s"] = time.perf_counter() - t0
-        jobs = list(todo.values())
+        # longest first (a longer log is a longer job): no long job is left to run alone at the end;
+        # results are still written in plan order, so the files do not depend on this
+        items = sorted(todo.items(), key=lambda kv: -_size(kv[1].log))
         # explicit keys from Job.key: deterministic task names; pure=False so nothing is cached by value
         futures = client.map(
             run_job,
-            jobs,
-            key=[f"replay-job-{k}" for k in todo],
+            [job for _, job in items],
+            key=[f"replay-job-{k}" for k, _ in items],
             pure=False,
             out_dir=out_dir,
             evaluate=evaluate,
         )
-        by_future = dict(zip(futures, todo.items(), strict=True))
+        by_future = dict(zip(futures, items, strict=True))
         for fut in as_completed(futures):
             key, job = by_future[fut]
             try:
@@ -362,17 +371,19 @@ def bench_sweep(
     workers: int = 2,
     workdir: str | Path | None = None,
     repeats: int = 3,
-    rate_hz: float = 500.0,
+    rate_hz: float = 2000.0,
 ) -> dict[str, Any]:
     """Serial against a ``workers``-process local Dask cluster on the same ``n_jobs`` jobs.
 
     Jobs are synthetic reaching trials (two per participant) × ``nearest-goal`` /
-    ``complementary-goal`` on the engine's step-by-step path, about 0.2 s each at 500 Hz.
-    Serial, Dask and a warm process pool alternate ``repeats`` times; medians are reported.
-    ``dask_s`` is the whole ``run_sweep`` call, cluster start and close included
-    (``startup_s`` alone too). ``pool_s`` (a ``ProcessPoolExecutor`` started beforehand) is
-    what plain processes gain on this machine right now, the ceiling for Dask; ``steal`` is
-    the share of CPU time the hypervisor gave to other virtual machines meanwhile.
+    ``complementary-goal`` on the engine's step-by-step path (about 0.4 s each at 2 kHz).
+    Serial runs, sweeps on a running cluster (started and warmed once, as a lab's cluster
+    would be, and passed as ``scheduler``) and a warm process pool alternate ``repeats``
+    times; medians are reported. ``speedup`` is serial over the running cluster;
+    ``cold_speedup`` is one sweep that starts and closes its own cluster (``cold_s``).
+    ``pool_speedup`` (a ``ProcessPoolExecutor`` started beforehand) is what plain processes
+    gain on this machine right now; ``steal`` is the share of CPU time the hypervisor gave to
+    other virtual machines meanwhile.
     """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -384,6 +395,7 @@ def bench_sweep(
     with (
         tempfile.TemporaryDirectory(prefix="replay-bench-") as tmp,
         ProcessPoolExecutor(workers, mp_context=spawn) as pool,
+        local_cluster(workers) as cluster,
     ):
         root = Path(workdir) if workdir is not None else Path(tmp)
         (root / "logs").mkdir(parents=True, exist_ok=True)
@@ -393,11 +405,21 @@ def bench_sweep(
                 logs.append(root / "logs" / f"reaching-p{participant:02d}-t{trial}.mcap")
                 write_mcap(synthesize(participant, trial, seed=0), logs[-1])
         jobs = plan(logs, ("nearest-goal", "complementary-goal"), [0], rate_hz, vectorised=False)[:n_jobs]
-        list(pool.map(run_job, jobs[: 2 * workers], [root / "warm"] * 2 * workers))  # start, import
+        warm = jobs[: 2 * workers]
+        list(pool.map(run_job, warm, [root / "warm"] * len(warm)))  # start, import
+        run_sweep(
+            warm, root / "warm-dask", "dask", workers, cluster.scheduler_address, resume=False, progress=False
+        )
         names = ("serial", "dask", "pool")
-        runs: dict[str, list[float]] = {k: [] for k in (*names, "startup")}
+        runs: dict[str, list[float]] = {k: [] for k in names}
         steal = {k: [0, 0] for k in names}
         outputs = set()
+
+        def sweep(executor: str, out: Path, scheduler: str | None) -> list[str]:
+            res = run_sweep(jobs, out, executor, workers, scheduler, resume=False, progress=False)
+            outputs.add(tuple((out / n).read_bytes() for n in SWEEP_FILES))
+            return res.statuses()
+
         for i in range(repeats):
             for executor in names:
                 out = root / f"{executor}-{i}"
@@ -405,22 +427,25 @@ def bench_sweep(
                 if executor == "pool":
                     statuses = [r.status for r in pool.map(run_job, jobs, [out] * len(jobs))]
                 else:
-                    res = run_sweep(jobs, out, executor, workers, resume=False, progress=False)
-                    statuses = res.statuses()
-                    outputs.add(tuple((out / n).read_bytes() for n in SWEEP_FILES))
-                    runs["startup"] += [res.timings["startup_s"]] if executor == "dask" else []
+                    statuses = sweep(executor, out, cluster.scheduler_address if executor == "dask" else None)
                 runs[executor].append(time.perf_counter() - t0)
                 steal[executor] = [a + b - c for a, b, c in zip(steal[executor], _steal(), s0, strict=True)]
                 if any(s != "ok" for s in statuses):
                     raise RuntimeError(f"{executor}: bench jobs failed: {statuses}")
+        t0 = time.perf_counter()
+        cold = run_sweep(jobs, root / "cold", "dask", workers, None, resume=False, progress=False)
+        cold_s = time.perf_counter() - t0
+        outputs.add(tuple((root / "cold" / n).read_bytes() for n in SWEEP_FILES))
     median = {k: statistics.median(v) for k, v in runs.items()}
     return {
         "jobs": len(jobs),
         "workers": workers,
         "serial_s": round(median["serial"], 3),
         "dask_s": round(median["dask"], 3),
-        "startup_s": round(median["startup"], 3),
         "speedup": round(median["serial"] / median["dask"], 3),
+        "cold_s": round(cold_s, 3),
+        "cold_startup_s": round(cold.timings["startup_s"], 3),
+        "cold_speedup": round(median["serial"] / cold_s, 3),
         "identical": len(outputs) == 1,
         "pool_s": round(median["pool"], 3),
         "pool_speedup": round(median["serial"] / median["pool"], 3),

@@ -263,8 +263,9 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         s = result["sweep"]
         lines += [
             f"sweep ({s['jobs']} jobs, {s['workers']} workers, median of {len(s['runs_s']['serial'])}):",
-            f"  serial {s['serial_s']} s, dask {s['dask_s']} s (start-up {s['startup_s']} s): x{s['speedup']}"
-            f"; warm process pool x{s['pool_speedup']}; identical files: {s['identical']}",
+            f"  serial {s['serial_s']} s, running 2-worker Dask cluster {s['dask_s']} s: x{s['speedup']}",
+            f"  with its own cluster started and closed: {s['cold_s']} s, x{s['cold_speedup']}",
+            f"  warm process pool: x{s['pool_speedup']}; identical files: {s['identical']}",
         ]
     if "memory" in result:
         m = result["memory"]
