@@ -15,7 +15,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
 import statistics
 import tempfile
 import time
@@ -28,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from . import __version__
+from .atomic import write_atomic
 from .run import Run, RunConfig, sha256_file
 
 ROWS = "rows.json"
@@ -141,12 +141,6 @@ def _plain(rows: list[dict] | dict) -> list[dict]:
     return json.loads(json.dumps([dict(r) for r in rows], default=conv))
 
 
-def _write_atomic(path: Path, data: bytes | str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
-
-
 def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
 
@@ -166,7 +160,7 @@ def run_job(job: Job, out_dir: str | Path, evaluate: Evaluate | None = None) -> 
         save_run(run, folder, inputs=[job.log])
         rows = _plain((evaluate or default_evaluate)(run))
         # written last: with the manifest it marks the job as done for resume
-        _write_atomic(folder / ROWS, json.dumps(rows, indent=1) + "\n")
+        write_atomic(folder / ROWS, json.dumps(rows, indent=1) + "\n")
         return JobResult(key, job, "ok", "", str(folder), rows)
     except Exception as exc:  # any failure of one job is that job's result, not the sweep's
         return JobResult(key, job, "error", _one_line(exc), str(folder), [])
@@ -344,8 +338,8 @@ def _write_outputs(results: list[JobResult], out: Path) -> pd.DataFrame:
     table = pd.DataFrame.from_records(records, columns=[*JOB_COLUMNS, *extra])
     buf = pa.BufferOutputStream()
     pq.write_table(pa.Table.from_pandas(table, preserve_index=False), buf)
-    _write_atomic(out / "results.parquet", buf.getvalue().to_pybytes())
-    _write_atomic(out / "results.csv", table.to_csv(index=False, lineterminator="\n"))
+    write_atomic(out / "results.parquet", buf.getvalue().to_pybytes())
+    write_atomic(out / "results.csv", table.to_csv(index=False, lineterminator="\n"))
     sweep = {
         "package": "hrc-replay",
         "version": __version__,
@@ -353,7 +347,7 @@ def _write_outputs(results: list[JobResult], out: Path) -> pd.DataFrame:
             {**dataclasses.asdict(r.job), "key": r.key, "status": r.status, "error": r.error} for r in results
         ],
     }
-    _write_atomic(out / "sweep.json", json.dumps(sweep, indent=2, sort_keys=True, default=str) + "\n")
+    write_atomic(out / "sweep.json", json.dumps(sweep, indent=2, sort_keys=True, default=str) + "\n")
     return table
 
 

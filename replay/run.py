@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .atomic import write_atomic
 from .log import Log
 
 
@@ -78,9 +78,7 @@ def save_run(run: Run, out_dir: str | Path, inputs: list[str | Path] = (), extra
         "outputs": {name: sha256_file(out / name) for name in sorted(files)},
         **(extra or {}),
     }
-    tmp = out / ".manifest.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, out / "manifest.json")
+    write_atomic(out / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return out / "manifest.json"
 
 

@@ -92,9 +92,7 @@ so a failed write leaves neither a partial file nor a damaged old one.
 from __future__ import annotations
 
 import json
-import os
 import re
-import secrets
 from collections.abc import Callable
 from dataclasses import dataclass
 from decimal import ROUND_HALF_EVEN, Context, InvalidOperation
@@ -107,6 +105,7 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from ..atomic import atomic_path
 from ..log import (
     POSE_COLUMNS,
     POSE_UNITS,
@@ -793,20 +792,6 @@ def _concat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
 
 
 def _write_atomically(target: Path, write: Callable[[Path], None]) -> None:
-    """Write through a temporary file beside ``target`` and rename it into place (creating
-    the directory, as the other writers do)."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}.tmp")
-    # created here with mode 0o666 so that the umask applies as it would to the file itself
-    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
-    try:
+    """Write through a temporary file beside ``target`` and rename it into place."""
+    with atomic_path(target) as tmp:
         write(tmp)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)  # the data is on disk before the name points at it
-        finally:
-            os.close(fd)
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

@@ -10,35 +10,17 @@ an existing one.
 from __future__ import annotations
 
 import heapq
-import os
-import shutil
-import tempfile
 from collections.abc import Callable, Iterable
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
+from ..atomic import atomic_path
 from ..log import Log, Stream
 from .encode import Topic, encode_log, encode_stream, meta_topic
 
 FORMATS = ("mcap", "ros1", "ros2", "parquet")
-
-
-@contextmanager
-def _atomic(target: Path, directory: bool = False):
-    """Yield a temporary path next to ``target``; move it over ``target`` on success."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-    tmp = tmp_dir / target.name
-    try:
-        yield tmp
-        if directory and target.exists():
-            shutil.rmtree(target) if target.is_dir() else target.unlink()
-        os.replace(tmp, target)
-    finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
 
 
 def _in_time_order(topics: list[Topic]):
@@ -70,7 +52,7 @@ class McapWriter:
 
         self.typestore = get_typestore(Stores.ROS2_HUMBLE)
         self._header = Log({}, tuple(events), tuple(segments), dict(metadata or {}))
-        self._atomic = _atomic(Path(path))
+        self._atomic = atomic_path(Path(path))
         self._tmp = self._atomic.__enter__()
         self._file = open(self._tmp, "wb")  # noqa: SIM115 - closed in close()
         self._w = Writer(self._file)
@@ -136,7 +118,7 @@ def write_ros1(log: Log, path: str | Path) -> None:
     typestore = get_typestore(Stores.ROS1_NOETIC)
     topics = list(encode_log(log, typestore, "ros1"))
     target = Path(path)
-    with _atomic(target) as tmp:
+    with atomic_path(target) as tmp:
         w = Writer(tmp)
         w.set_compression(Writer.CompressionFormat.LZ4)
         with w:
@@ -153,7 +135,7 @@ def write_ros2(log: Log, path: str | Path, storage: str = "mcap") -> None:
     topics = list(encode_log(log, typestore, "cdr"))
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     target = Path(path)
-    with _atomic(target, directory=True) as tmp:
+    with atomic_path(target, directory=True) as tmp:
         with Writer(tmp, version=9, storage_plugin=plugin) as w:
             conns = [w.add_connection(t.topic, t.msgtype, typestore=typestore) for t in topics]
             for ts, i, payload in _in_time_order(topics):
