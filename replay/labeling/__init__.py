@@ -1,0 +1,15 @@
+"""Label segments of logs: label sets, validation and the versioned label store."""
+
+from .schema import LABEL_SETS, Label, LabelSet, Problem, validate
+from .store import LabelConflict, LabelDoc, LabelStore
+
+__all__ = [
+    "LABEL_SETS",
+    "Label",
+    "LabelConflict",
+    "LabelDoc",
+    "LabelSet",
+    "LabelStore",
+    "Problem",
+    "validate",
+]

@@ -1,0 +1,118 @@
+"""The label store: versions, conflicts, undo, atomic saves (a killed save loses nothing), validation."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import pytest
+
+from replay.labeling import LABEL_SETS, LabelConflict, LabelDoc, LabelSet, LabelStore, validate
+from replay.labeling.schema import Label
+from replay.log import Segment
+
+WH, CD = Segment(0, 100, "WH", "expert"), Segment(100, 250, "CD", "expert")
+
+
+def test_save_load_and_versions(tmp_path):
+    store = LabelStore(tmp_path)
+    doc = store.load("trial1", "expert")
+    assert doc.version == 0 and doc.segments == ()
+    v1 = store.save(replace(doc, segments=(WH,), label_set="comanipulation"))
+    v2 = store.save(replace(v1, segments=(WH, CD)))
+    assert (v1.version, v2.version) == (1, 2)
+    assert store.load("trial1", "expert") == v2
+    assert [d.version for d in store.history("trial1", "expert")] == [1, 2]
+    assert store.annotators("trial1") == ["expert"]
+
+
+def test_a_save_based_on_an_old_version_is_refused(tmp_path):
+    store = LabelStore(tmp_path)
+    base = store.save(LabelDoc("trial1", "expert", (WH,)))
+    tab_a, tab_b = base, base  # two tabs opened version 1
+    store.save(replace(tab_a, segments=(WH, CD)))
+    with pytest.raises(LabelConflict, match="based on version 1, but version 2 was saved meanwhile"):
+        store.save(replace(tab_b, segments=()))
+    assert store.load("trial1", "expert").segments == (WH, CD)  # nothing silently applied
+
+
+def test_undo_restores_the_previous_version_as_a_new_one(tmp_path):
+    store = LabelStore(tmp_path)
+    v1 = store.save(LabelDoc("t", "novice", (WH,)))
+    v2 = store.save(replace(v1, segments=(WH, CD)))
+    v3 = store.undo("t", "novice", based_on=v2.version)
+    assert v3.version == 3 and v3.segments == (WH,) and v3.note == "undo of v2"
+    assert [d.segments for d in store.history("t", "novice")] == [(WH,), (WH, CD), (WH,)]
+    with pytest.raises(LabelConflict):
+        store.undo("t", "novice", based_on=2)  # version 3 exists: this undo is stale
+
+
+def test_names_cannot_leave_the_store(tmp_path):
+    store = LabelStore(tmp_path / "labels")
+    for bad in ("../x", "a/b", "", ".hidden"):
+        with pytest.raises(ValueError, match="not a safe name"):
+            store.load(bad, "expert")
+    with pytest.raises(ValueError, match="annotator"):
+        store.save(LabelDoc("ok", "../../etc"))
+
+
+KILLER = r"""
+import sys
+from replay.labeling import LabelDoc, LabelStore
+from replay.log import Segment
+store = LabelStore(sys.argv[1])
+doc = store.load("big", "expert")
+segs = tuple(Segment(i * 10, i * 10 + 5, "WH", "expert", note="x" * 200) for i in range(300_000))
+print("saving", flush=True)
+store.save(LabelDoc("big", "expert", segs, doc.version))
+print("saved", flush=True)
+"""
+
+
+def test_a_killed_save_leaves_the_previous_version_intact(tmp_path):
+    store = LabelStore(tmp_path)
+    before = store.save(LabelDoc("big", "expert", (WH, CD)))
+    proc = subprocess.Popen([sys.executable, "-c", KILLER, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "saving"
+    folder = tmp_path / "big"
+    deadline = time.monotonic() + 30
+    while not any(p.name.startswith(".") for p in folder.iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.001)  # wait until the temporary file of the new version exists
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    after = store.load("big", "expert")
+    assert after == before  # the current file is the old version, whole
+    json.loads((folder / "expert.json").read_text())
+    # and the store still works: the next save is version 2
+    assert store.save(replace(after, segments=(WH,))).version == 2
+
+
+def test_validation_names_the_segment_and_the_reason():
+    segs = [
+        Segment(0, 100, "WH", "a"),
+        Segment(50, 120, "CD", "a"),
+        Segment(60, 80, "CD", "b"),
+        Segment(200, 190, "WH", "a"),
+        Segment(300, 400, "XX", "a"),
+        Segment(900, 1200, "CP", "a"),
+    ]
+    problems = [str(p) for p in validate(segs, LABEL_SETS["comanipulation"], 0, 1000)]
+    assert "segment 1 (CD 50..120 ns): overlaps segment 0 of the same annotator" in problems
+    assert "segment 3 (WH 200..190 ns): ends before it starts" in problems
+    assert "segment 4 (XX 300..400 ns): label 'XX' is not in the label set 'comanipulation'" in problems
+    assert "segment 5 (CP 900..1200 ns): lies (partly) outside the log" in problems
+    assert not any(p.startswith("segment 2 ") for p in problems)  # another annotator may overlap
+    assert validate([WH, CD], LABEL_SETS["comanipulation"], 0, 250) == []
+
+
+def test_label_sets_refuse_duplicate_hotkeys():
+    with pytest.raises(ValueError, match="hotkey 'a' is used twice"):
+        LabelSet("x", (Label("one", "#000", "a"), Label("two", "#fff", "a")))
+    s = LABEL_SETS["reaching"]
+    assert LabelSet.from_json(json.loads(json.dumps(s.to_json()))) == s
