@@ -375,5 +375,47 @@ def presets() -> None:
         )
 
 
+label_app = typer.Typer(
+    help="Label segments of logs: agreement between annotators (more to come).", no_args_is_help=True
+)
+app.add_typer(label_app, name="label")
+
+
+@label_app.command("agree")
+@friendly
+def label_agree(
+    a: Annotated[str, typer.Argument(help="The first annotator's name.")],
+    b: Annotated[str, typer.Argument(help="The second annotator's name.")],
+    labels: Annotated[Path, typer.Option(help="The label store's directory.")],
+    log: Annotated[str, typer.Option(help="The log id whose labels to compare.")],
+    rate: Annotated[float, typer.Option(help="Samples per second at which labels are compared.")] = 100.0,
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Cohen's kappa, per-class agreement, the confusion matrix and boundary offsets of two annotators."""
+    from dataclasses import asdict
+
+    from .labeling import LabelStore
+    from .labeling.agreement import agreement
+
+    store = LabelStore(labels)
+    docs = [store.load(log, name) for name in (a, b)]
+    for d in docs:
+        if d.version == 0:
+            raise ValueError(f"{labels}: no labels of {log} by {d.annotator}")
+    res = agreement(docs[0].segments, docs[1].segments, rate_hz=rate)
+    if json_out:
+        print(json.dumps(asdict(res), indent=2))
+        return
+    print(res.report())
+    width = max(len(x) for x in res.labels) + 2
+    print(f"{a} \\ {b}".ljust(width) + "".join(x.rjust(width) for x in res.labels))
+    for lab, row in zip(res.labels, res.confusion, strict=True):
+        print(lab.ljust(width) + "".join(str(n).rjust(width) for n in row))
+    for lab, c in res.per_class.items():
+        print(
+            f"  {lab}: agreement {c['agreement']:.3f} ({c['both']} samples both, {c['a']} {a}, {c['b']} {b})"
+        )
+
+
 def entry() -> None:  # pragma: no cover - console script shim
     sys.exit(app())

@@ -85,6 +85,7 @@ def test_a_killed_save_leaves_the_previous_version_intact(tmp_path):
         time.sleep(0.001)  # wait until the temporary file of the new version exists
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    proc.stdout.close()
     assert proc.returncode == -signal.SIGKILL
     after = store.load("big", "expert")
     assert after == before  # the current file is the old version, whole
@@ -116,3 +117,60 @@ def test_label_sets_refuse_duplicate_hotkeys():
         LabelSet("x", (Label("one", "#000", "a"), Label("two", "#fff", "a")))
     s = LABEL_SETS["reaching"]
     assert LabelSet.from_json(json.loads(json.dumps(s.to_json()))) == s
+
+
+def _segments(labels, annotator, step=10):
+    """Consecutive one-sample segments (``step`` ns each) from a list of labels (None: a gap)."""
+    return [Segment(i * step, (i + 1) * step, lab, annotator) for i, lab in enumerate(labels) if lab]
+
+
+def test_kappa_matches_the_textbook_example():
+    from replay.labeling.agreement import agreement
+
+    # 50 items, rater A yes/no against rater B: yes-yes 20, yes-no 5, no-yes 10, no-no 15:
+    # p_o = 0.7, p_e = 0.5*0.6 + 0.5*0.4 = 0.5, kappa = 0.4 (the worked example in Cohen's
+    # kappa's usual textbook presentations)
+    a = ["yes"] * 25 + ["no"] * 25
+    b = ["yes"] * 20 + ["no"] * 5 + ["yes"] * 10 + ["no"] * 15
+    res = agreement(_segments(a, "A"), _segments(b, "B"), 0, 500, rate_hz=1e8)
+    assert res.samples == 50
+    assert res.observed == pytest.approx(0.7)
+    assert res.kappa == pytest.approx(0.4)
+    assert res.labels == ("no", "yes") and res.confusion == ((15, 10), (5, 20))
+    assert res.per_class["yes"] == {"a": 25, "b": 30, "both": 20, "agreement": 20 / 35}
+
+
+def test_boundary_offset_and_unlabelled_time():
+    from replay.labeling.agreement import agreement
+
+    a = [Segment(0, 1_000_000_000, "WH", "A"), Segment(1_000_000_000, 2_000_000_000, "CD", "A")]
+    b = [Segment(100_000_000, 1_200_000_000, "WH", "B"), Segment(1_200_000_000, 2_000_000_000, "CD", "B")]
+    res = agreement(a, b, rate_hz=100)
+    # A's boundaries 0, 1.0, 2.0 s; B's nearest are 0.1, 1.2, 2.0 s away by 0.1, 0.2, 0
+    assert res.boundary_offset_s == pytest.approx(0.1)
+    assert "-" in res.labels  # B left the first 0.1 s unlabelled: a class of its own
+    assert res.per_class["-"]["a"] == 0 and res.per_class["-"]["b"] == 10
+
+
+def test_label_agree_command(tmp_path):
+    from typer.testing import CliRunner
+
+    from replay.cli import app
+
+    store = LabelStore(tmp_path)
+    store.save(
+        LabelDoc(
+            "t1", "expert", (Segment(0, 10**9, "WH", "expert"), Segment(10**9, 2 * 10**9, "CD", "expert"))
+        )
+    )
+    store.save(LabelDoc("t1", "novice", (Segment(0, 2 * 10**9, "WH", "novice"),)))
+    res = CliRunner().invoke(
+        app, ["label", "agree", "expert", "novice", "--labels", str(tmp_path), "--log", "t1", "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert out["observed"] == pytest.approx(0.5) and out["samples"] == 200
+    res = CliRunner().invoke(
+        app, ["label", "agree", "expert", "ghost", "--labels", str(tmp_path), "--log", "t1"]
+    )
+    assert res.exit_code == 2 and "no labels of t1 by ghost" in res.output
