@@ -9,6 +9,7 @@ contingency table.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -71,7 +72,11 @@ def agreement(
     index = {lab: i for i, lab in enumerate(labels)}
     table = np.zeros((len(labels), len(labels)), dtype=np.int64)
     np.add.at(table, ([index[x] for x in la], [index[x] for x in lb]), 1)
-    kappa = float(cohens_kappa(table).kappa) if len(labels) > 1 else 1.0
+    with warnings.catch_warnings():
+        # statsmodels also computes kappa's standard error, which divides by zero when a class
+        # is used by one annotator only; the kappa itself is well defined then
+        warnings.simplefilter("ignore", RuntimeWarning)
+        kappa = float(cohens_kappa(table).kappa) if len(labels) > 1 else 1.0
     per_class = {}
     for lab, i in index.items():
         na, nb, both = int(table[i].sum()), int(table[:, i].sum()), int(table[i, i])
