@@ -417,5 +417,90 @@ def label_agree(
         )
 
 
+@label_app.command("merge")
+@friendly
+def label_merge(
+    a: Annotated[str, typer.Argument(help="The first annotator's name.")],
+    b: Annotated[str, typer.Argument(help="The second annotator's name.")],
+    labels: Annotated[Path, typer.Option(help="The label store's directory.")],
+    log: Annotated[str, typer.Option(help="The log id whose labels to merge.")],
+    rule: Annotated[
+        str, typer.Option(help="Where they disagree: prefer-a, prefer-b or disputed.")
+    ] = "disputed",
+    into: Annotated[str, typer.Option(help="The annotator name the consensus is saved under.")] = "consensus",
+    rate: Annotated[float, typer.Option(help="Samples per second at which labels are compared.")] = 100.0,
+) -> None:
+    """A consensus of two annotators: agreement kept, disagreement by the rule; saved as a new version."""
+    from dataclasses import replace
+
+    from .labeling import LabelStore
+    from .labeling.agreement import merge
+
+    store = LabelStore(labels)
+    docs = [store.load(log, name) for name in (a, b)]
+    for d in docs:
+        if d.version == 0:
+            raise ValueError(f"{labels}: no labels of {log} by {d.annotator}")
+    merged = merge(docs[0].segments, docs[1].segments, rule, rate, into)
+    current = store.load(log, into)
+    saved = store.save(
+        replace(current, segments=tuple(merged), label_set=docs[0].label_set),
+        note=f"merge of {a} and {b} ({rule})",
+    )
+    err.print(f"saved {len(merged)} segments as {into}, version {saved.version}", markup=False)
+
+
+@label_app.command("export")
+@friendly
+def label_export(
+    annotator: Annotated[str, typer.Argument(help="Whose labels.")],
+    out: Annotated[Path, typer.Argument(help="The CSV file to write.")],
+    labels: Annotated[Path, typer.Option(help="The label store's directory.")],
+    log: Annotated[str, typer.Option(help="The log id.")],
+    origin_ns: Annotated[int, typer.Option(help="Log time (ns) written as 0 s (the log's start).")] = 0,
+) -> None:
+    """Write one annotator's segments as CSV (start_s, end_s, label, annotator, confidence, note)."""
+    from .labeling import LabelStore
+    from .labeling.interchange import write_segments_csv
+
+    doc = LabelStore(labels).load(log, annotator)
+    if doc.version == 0:
+        raise ValueError(f"{labels}: no labels of {log} by {annotator}")
+    write_segments_csv(list(doc.segments), out, origin_ns)
+    err.print(f"wrote {len(doc.segments)} segments to {out}", markup=False)
+
+
+@label_app.command("import")
+@friendly
+def label_import(
+    annotator: Annotated[str, typer.Argument(help="Whose labels they become.")],
+    src: Annotated[Path, typer.Argument(help="A CSV of segments (start_s, end_s, label, ...).")],
+    labels: Annotated[Path, typer.Option(help="The label store's directory.")],
+    log: Annotated[str, typer.Option(help="The log id.")],
+    origin_ns: Annotated[int, typer.Option(help="Log time (ns) that 0 s in the file stands for.")] = 0,
+    label_set: Annotated[str | None, typer.Option(help="Check the labels against this label set.")] = None,
+) -> None:
+    """Add a CSV of segments to the store as a new version of one annotator's labels."""
+    from dataclasses import replace
+
+    from .labeling import LABEL_SETS, LabelStore, validate
+    from .labeling.interchange import read_segments_csv
+
+    segs = [replace(s, annotator=annotator) for s in read_segments_csv(src, origin_ns)]
+    if label_set is not None and label_set not in LABEL_SETS:
+        raise ValueError(f"unknown label set {label_set!r}; known: {', '.join(LABEL_SETS)}")
+    problems = validate(segs, LABEL_SETS.get(label_set or ""))
+    if problems:
+        raise ValueError(
+            f"{src}: {problems[0]}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
+        )
+    store = LabelStore(labels)
+    saved = store.save(
+        replace(store.load(log, annotator), segments=tuple(segs), label_set=label_set or ""),
+        note=f"import of {src.name}",
+    )
+    err.print(f"imported {len(segs)} segments as {annotator}, version {saved.version}", markup=False)
+
+
 def entry() -> None:  # pragma: no cover - console script shim
     sys.exit(app())

@@ -174,3 +174,108 @@ def test_label_agree_command(tmp_path):
         app, ["label", "agree", "expert", "ghost", "--labels", str(tmp_path), "--log", "t1"]
     )
     assert res.exit_code == 2 and "no labels of t1 by ghost" in res.output
+
+
+def test_merge_keeps_agreement_and_applies_the_rule():
+    from replay.labeling.agreement import merge
+
+    a = _segments(["WH", "WH", "CD", "CD", None], "A", step=10**9)
+    b = _segments(["WH", "CD", "CD", None, "CP"], "B", step=10**9)
+    s = 10**9
+    # one side unlabelled is no dispute (seconds 3 and 4); seconds 1 is
+    got = [(x.start_ns // s, x.end_ns // s, x.label) for x in merge(a, b, rate_hz=10)]
+    assert got == [(0, 1, "WH"), (1, 2, "disputed"), (2, 4, "CD"), (4, 5, "CP")]
+    assert [x.label for x in merge(a, b, "prefer-b", rate_hz=10)] == ["WH", "CD", "CP"]
+    assert [(x.start_ns // s, x.end_ns // s, x.label) for x in merge(a, b, "prefer-a", rate_hz=10)] == [
+        (0, 2, "WH"),
+        (2, 4, "CD"),
+        (4, 5, "CP"),
+    ]
+    with pytest.raises(ValueError, match="rule must be"):
+        merge(a, b, "vote")
+
+
+def test_segments_csv_round_trip_and_errors(tmp_path):
+    from replay.labeling.interchange import read_segments_csv, write_segments_csv
+
+    origin = 1_767_225_600_000_000_000
+    segs = [
+        Segment(origin + 123_456_789, origin + 2_000_000_001, "WH", "expert", 0.75, "clear, fast"),
+        Segment(origin + 2_000_000_001, origin + 3 * 10**9, "CD", "expert"),
+    ]
+    write_segments_csv(segs, tmp_path / "s.csv", origin)
+    assert (tmp_path / "s.csv").read_text().splitlines()[
+        1
+    ] == '0.123456789,2.000000001,WH,expert,0.75,"clear, fast"'
+    assert read_segments_csv(tmp_path / "s.csv", origin) == segs
+    (tmp_path / "bad.csv").write_text("start_s,end_s,label\n0,1,WH\n1,soon,CD\n")
+    with pytest.raises(ValueError, match=r"bad.csv: row 3, column end_s: not a time in seconds: 'soon'"):
+        read_segments_csv(tmp_path / "bad.csv")
+
+
+def test_label_merge_import_export_commands(tmp_path):
+    from typer.testing import CliRunner
+
+    from replay.cli import app
+
+    run = CliRunner().invoke
+    (tmp_path / "a.csv").write_text("start_s,end_s,label\n0,1,WH\n1,2,CD\n")
+    (tmp_path / "b.csv").write_text("start_s,end_s,label\n0,1.5,WH\n1.5,2,CD\n")
+    store_dir = tmp_path / "labels"
+    for who, f in (("expert", "a.csv"), ("novice", "b.csv")):
+        res = run(
+            app,
+            [
+                "label",
+                "import",
+                who,
+                str(tmp_path / f),
+                "--labels",
+                str(store_dir),
+                "--log",
+                "t1",
+                "--label-set",
+                "comanipulation",
+            ],
+        )
+        assert res.exit_code == 0, res.output
+    res = run(
+        app,
+        [
+            "label",
+            "merge",
+            "expert",
+            "novice",
+            "--labels",
+            str(store_dir),
+            "--log",
+            "t1",
+            "--rule",
+            "prefer-a",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    res = run(
+        app,
+        ["label", "export", "consensus", str(tmp_path / "c.csv"), "--labels", str(store_dir), "--log", "t1"],
+    )
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "c.csv").read_text().splitlines()[1:] == ["0,1,WH,consensus,,", "1,2,CD,consensus,,"]
+    (tmp_path / "bad.csv").write_text("start_s,end_s,label\n0,1,WH\n0.5,2,XX\n")
+    res = run(
+        app,
+        [
+            "label",
+            "import",
+            "x",
+            str(tmp_path / "bad.csv"),
+            "--labels",
+            str(store_dir),
+            "--log",
+            "t1",
+            "--label-set",
+            "comanipulation",
+        ],
+    )
+    assert res.exit_code == 2 and "label 'XX' is not in the label set" in res.output
+    assert LabelStore(store_dir).load("t1", "x").version == 0  # nothing saved

@@ -99,3 +99,44 @@ def agreement(
         offset,
         int(table.sum()),
     )
+
+
+DISPUTED = "disputed"
+
+
+def merge(
+    a: Sequence[Segment],
+    b: Sequence[Segment],
+    rule: str = "disputed",
+    rate_hz: float = 100.0,
+    annotator: str = "consensus",
+) -> list[Segment]:
+    """A consensus of two annotators, sample by sample: where they agree their label is kept;
+    where they disagree ``rule`` decides: ``prefer-a``, ``prefer-b``, or ``disputed`` (the
+    label ``disputed``). Runs of one label become segments; unlabelled runs are left out."""
+    if rule not in ("prefer-a", "prefer-b", "disputed"):
+        raise ValueError(f"rule must be prefer-a, prefer-b or disputed, not {rule!r}")
+    everything = list(a) + list(b)
+    if not everything:
+        return []
+    start, end = min(s.start_ns for s in everything), max(s.end_ns for s in everything)
+    la, lb = sample_labels(a, start, end, rate_hz), sample_labels(b, start, end, rate_hz)
+    if rule == "disputed":
+        # one side unlabelled is no dispute: the other side's label is taken
+        pick = np.where(la == NONE, lb, np.where(lb == NONE, la, DISPUTED))
+    else:
+        first, second = (la, lb) if rule == "prefer-a" else (lb, la)
+        pick = np.where(first == NONE, second, first)
+    out = np.where(la == lb, la, pick)
+    step = int(round(1e9 / rate_hz))
+    segments, i = [], 0
+    while i < len(out):
+        j = i
+        while j + 1 < len(out) and out[j + 1] == out[i]:
+            j += 1
+        if out[i] != NONE:
+            segments.append(
+                Segment(start + i * step, min(start + (j + 1) * step, end), str(out[i]), annotator)
+            )
+        i = j + 1
+    return segments
