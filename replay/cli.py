@@ -376,7 +376,7 @@ def presets() -> None:
 
 
 label_app = typer.Typer(
-    help="Label segments of logs: agreement between annotators (more to come).", no_args_is_help=True
+    help="Label segments of logs: agreement, merging, CSV import and export.", no_args_is_help=True
 )
 app.add_typer(label_app, name="label")
 
