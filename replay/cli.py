@@ -381,6 +381,15 @@ label_app = typer.Typer(
 app.add_typer(label_app, name="label")
 
 
+def _saved_labels(store, log: str, annotators: tuple[str, ...]) -> list:
+    """Each annotator's current labels of ``log``; an error names one who has none."""
+    docs = [store.load(log, name) for name in annotators]
+    for d in docs:
+        if d.version == 0:
+            raise ValueError(f"{store.root}: no labels of {log} by {d.annotator}")
+    return docs
+
+
 @label_app.command("agree")
 @friendly
 def label_agree(
@@ -398,10 +407,7 @@ def label_agree(
     from .labeling.agreement import agreement
 
     store = LabelStore(labels)
-    docs = [store.load(log, name) for name in (a, b)]
-    for d in docs:
-        if d.version == 0:
-            raise ValueError(f"{labels}: no labels of {log} by {d.annotator}")
+    docs = _saved_labels(store, log, (a, b))
     res = agreement(docs[0].segments, docs[1].segments, rate_hz=rate)
     if json_out:
         print(json.dumps(asdict(res), indent=2))
@@ -437,10 +443,7 @@ def label_merge(
     from .labeling.agreement import merge
 
     store = LabelStore(labels)
-    docs = [store.load(log, name) for name in (a, b)]
-    for d in docs:
-        if d.version == 0:
-            raise ValueError(f"{labels}: no labels of {log} by {d.annotator}")
+    docs = _saved_labels(store, log, (a, b))
     merged = merge(docs[0].segments, docs[1].segments, rule, rate, into)
     current = store.load(log, into)
     saved = store.save(
@@ -463,9 +466,7 @@ def label_export(
     from .labeling import LabelStore
     from .labeling.interchange import write_segments_csv
 
-    doc = LabelStore(labels).load(log, annotator)
-    if doc.version == 0:
-        raise ValueError(f"{labels}: no labels of {log} by {annotator}")
+    (doc,) = _saved_labels(LabelStore(labels), log, (annotator,))
     write_segments_csv(list(doc.segments), out, origin_ns)
     err.print(f"wrote {len(doc.segments)} segments to {out}", markup=False)
 
