@@ -97,9 +97,28 @@ def test_convert_refuses_to_overwrite_its_input(tmp_path, small_log):
 
 
 def test_every_command_has_help():
-    for cmd in ("inspect", "convert", "bench", "demo"):
-        res = runner.invoke(app, [cmd, "--help"])
-        assert res.exit_code == 0 and "Usage" in res.output
+    commands = [
+        "inspect",
+        "convert",
+        "bench",
+        "demo",
+        "synth",
+        "pipelines",
+        "run",
+        "view",
+        "compare",
+        "report",
+        "presets",
+        "label agree",
+        "label merge",
+        "label import",
+        "label export",
+    ]
+    for cmd in commands:
+        res = runner.invoke(app, [*cmd.split(), "--help"])
+        assert res.exit_code == 0 and "Usage" in res.output, cmd
+        # the help says what the command does, not only its options
+        assert len(res.output.split("Options")[0].split("\n")) > 3, cmd
 
 
 def test_tf_messages_become_one_stream_per_child_frame():
