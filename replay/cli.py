@@ -375,6 +375,10 @@ def presets() -> None:
         )
 
 
+LabelsDir = Annotated[Path, typer.Option(help="The label store's directory.")]
+LogId = Annotated[str, typer.Option(help="The log id whose labels are meant.")]
+SampleRate = Annotated[float, typer.Option(help="Samples per second at which labels are compared.")]
+
 label_app = typer.Typer(
     help="Label segments of logs: agreement, merging, CSV import and export.", no_args_is_help=True
 )
@@ -395,9 +399,9 @@ def _saved_labels(store, log: str, annotators: tuple[str, ...]) -> list:
 def label_agree(
     a: Annotated[str, typer.Argument(help="The first annotator's name.")],
     b: Annotated[str, typer.Argument(help="The second annotator's name.")],
-    labels: Annotated[Path, typer.Option(help="The label store's directory.")],
-    log: Annotated[str, typer.Option(help="The log id whose labels to compare.")],
-    rate: Annotated[float, typer.Option(help="Samples per second at which labels are compared.")] = 100.0,
+    labels: LabelsDir,
+    log: LogId,
+    rate: SampleRate = 100.0,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Cohen's kappa, per-class agreement, the confusion matrix and boundary offsets of two annotators."""
@@ -428,13 +432,13 @@ def label_agree(
 def label_merge(
     a: Annotated[str, typer.Argument(help="The first annotator's name.")],
     b: Annotated[str, typer.Argument(help="The second annotator's name.")],
-    labels: Annotated[Path, typer.Option(help="The label store's directory.")],
-    log: Annotated[str, typer.Option(help="The log id whose labels to merge.")],
+    labels: LabelsDir,
+    log: LogId,
     rule: Annotated[
         str, typer.Option(help="Where they disagree: prefer-a, prefer-b or disputed.")
     ] = "disputed",
     into: Annotated[str, typer.Option(help="The annotator name the consensus is saved under.")] = "consensus",
-    rate: Annotated[float, typer.Option(help="Samples per second at which labels are compared.")] = 100.0,
+    rate: SampleRate = 100.0,
 ) -> None:
     """A consensus of two annotators: agreement kept, disagreement by the rule; saved as a new version."""
     from dataclasses import replace
@@ -458,8 +462,8 @@ def label_merge(
 def label_export(
     annotator: Annotated[str, typer.Argument(help="Whose labels.")],
     out: Annotated[Path, typer.Argument(help="The CSV file to write.")],
-    labels: Annotated[Path, typer.Option(help="The label store's directory.")],
-    log: Annotated[str, typer.Option(help="The log id.")],
+    labels: LabelsDir,
+    log: LogId,
     origin_ns: Annotated[int, typer.Option(help="Log time (ns) written as 0 s (the log's start).")] = 0,
 ) -> None:
     """Write one annotator's segments as CSV (start_s, end_s, label, annotator, confidence, note)."""
@@ -476,8 +480,8 @@ def label_export(
 def label_import(
     annotator: Annotated[str, typer.Argument(help="Whose labels they become.")],
     src: Annotated[Path, typer.Argument(help="A CSV of segments (start_s, end_s, label, ...).")],
-    labels: Annotated[Path, typer.Option(help="The label store's directory.")],
-    log: Annotated[str, typer.Option(help="The log id.")],
+    labels: LabelsDir,
+    log: LogId,
     origin_ns: Annotated[int, typer.Option(help="Log time (ns) that 0 s in the file stands for.")] = 0,
     label_set: Annotated[str | None, typer.Option(help="Check the labels against this label set.")] = None,
 ) -> None:

@@ -133,21 +133,13 @@ def _report(table: pd.DataFrame, rrds: list[Path]) -> str:
         "seconds from the choice until the prediction stays right; `conflict_fraction`: fraction",
         "of those ticks at which the robot headed for the person's object.",
         "",
-        summary.to_markdown() if _has_tabulate() else "```\n" + summary.to_string() + "\n```",
+        summary.to_markdown(),
         "",
         "Per run: `results.csv`; each run's outputs and manifest: `runs/<log_id>/<pipeline>/`.",
     ]
     if rrds:
         lines += ["", "Recordings (open with `rerun FILE`):", ""] + [f"- `{p.name}`" for p in rrds]
     return "\n".join(lines) + "\n"
-
-
-def _has_tabulate() -> bool:
-    try:
-        import tabulate  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 __all__ = ["run_demo", "outcome", "fixture_logs"]
