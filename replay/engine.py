@@ -18,7 +18,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .log import TWIST_COLUMNS, Event, Log, Stream
+from .log import TWIST_COLUMNS, WRENCH_COLUMNS, WRENCH_UNITS, Event, Log, Stream
 from .pipelines.base import Command, Context, Intent, Observation, Pipeline
 from .run import Run, RunConfig
 
@@ -88,6 +88,7 @@ class _Recorder:
         self.ticks, self.goals = ticks, tuple(goals)
         self.probs = np.full((n, g), np.nan)
         self.twist = np.zeros((n, 6))
+        self.wrench = np.zeros((n, 6))
         self.target = np.full((n, 3), np.nan)
         self.target_id = np.full(n, -1.0)
         self.debug: dict[str, np.ndarray] = {}  # name -> (T, k), NaN on ticks without that array
@@ -96,6 +97,7 @@ class _Recorder:
         if len(intent.probs):
             self.probs[i] = intent.probs
         self.twist[i] = cmd.twist
+        self.wrench[i] = cmd.wrench
         self.target[i] = cmd.target
         self.target_id[i] = self.goals.index(cmd.target_id) if cmd.target_id in self.goals else -1
         for name, arr in {**intent.debug, **cmd.debug}.items():
@@ -116,6 +118,7 @@ class _Recorder:
             Stream("intent/goal", t, goal_idx, ("index",)),
             Stream("command/twist", t, self.twist, TWIST_COLUMNS, ("m/s",) * 3 + ("rad/s",) * 3, "world"),
             Stream("command/target", t, self.target, ("x", "y", "z"), ("m",) * 3, "world"),
+            Stream("command/wrench", t, self.wrench, WRENCH_COLUMNS, WRENCH_UNITS, "world"),
             Stream("command/target_id", t, self.target_id, ("index",)),
         ]
         for name, arr in sorted(self.debug.items()):
@@ -166,6 +169,8 @@ def run_open_loop(
             result["target"],
             result["target_id"],
         )
+        if "wrench" in result:
+            rec.wrench[:] = result["wrench"]
         rec.debug = dict(result.get("debug", {}))
     else:
         names = list(block.values)

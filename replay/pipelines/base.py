@@ -65,13 +65,18 @@ class Intent:
 @dataclass
 class Command:
     """What the robot is told: an end-effector twist (vx vy vz wx wy wz, m/s and rad/s, world
-    frame) and/or a target position (x y z, m, world frame), a mode, and debug arrays."""
+    frame) and/or a target position (x y z, m, world frame), a mode, and debug arrays.
+
+    ``wrench`` (fx fy fz tx ty tz, N and N·m, world frame) is the wrench the robot applies to a
+    held object of its own accord (an attractive field, an extra damping), for controllers of
+    physical interaction; zero otherwise."""
 
     twist: np.ndarray = field(default_factory=lambda: np.zeros(6))
     target: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     target_id: str = ""
     mode: str = ""
     debug: dict[str, np.ndarray] = field(default_factory=dict)
+    wrench: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
 
 @runtime_checkable
