@@ -297,6 +297,50 @@ def view(
     err.print(f"wrote {out}", markup=False)
 
 
+@app.command()
+@friendly
+def features(
+    logs: Annotated[list[str], typer.Argument(help="Logs, directories of logs, or globs.")],
+    out: Annotated[Path, typer.Option(help="The table to write: .parquet or .csv.")],
+    per: Annotated[str, typer.Option(help="One row per tick, window or segment.")] = "window",
+    window_s: Annotated[float, typer.Option(help="Window length for --per window (s).")] = 0.16,
+    rate: Annotated[float, typer.Option(help="Control rate at which features are taken (Hz).")] = 125.0,
+    labels: Annotated[
+        Path | None, typer.Option(help="A label store: take segments from it instead of the log's own.")
+    ] = None,
+    annotator: Annotated[str, typer.Option(help="Whose labels, with --labels.")] = "",
+) -> None:
+    """Build a labelled table of haptic features (per tick, window or label segment) from logs."""
+    import pandas as pd
+
+    from .atomic import atomic_path
+    from .features import feature_table
+    from .readers import open_log
+    from .report.compare import find_logs
+
+    if out.suffix not in (".parquet", ".csv"):
+        raise ValueError(f"{out}: the table must be .parquet or .csv")
+    if labels is not None and not annotator:
+        raise ValueError("--labels needs --annotator (whose labels to use)")
+    paths = [p for spec in logs for p in find_logs(spec)]
+    tables = []
+    for path in paths:
+        log = open_log(path)
+        segments = None
+        if labels is not None:
+            from .labeling import LabelStore
+
+            log_id = str(log.metadata.get("log_id") or path.stem)
+            (doc,) = _saved_labels(LabelStore(labels), log_id, (annotator,))
+            segments = doc.segments
+        tables.append(feature_table(log, rate, per, window_s, segments))
+    table = pd.concat(tables, ignore_index=True)
+    with atomic_path(out) as tmp:
+        table.to_parquet(tmp, index=False) if out.suffix == ".parquet" else table.to_csv(tmp, index=False)
+    counts = ", ".join(f"{k or '(none)'} {v}" for k, v in sorted(table.label.value_counts().items()))
+    err.print(f"wrote {out}: {len(table)} rows from {len(paths)} logs; labels: {counts}", markup=False)
+
+
 Executor = Annotated[str, typer.Option(help="serial or dask (a LocalCluster, or --scheduler).")]
 
 
