@@ -1,0 +1,191 @@
+"""Co-manipulation metrics: effort, motion, parking quality and interaction-pattern recognition.
+
+The world (``run.world``) of a co-manipulation run has ``human/wrench`` (N, the human's push on
+the box), ``object/pose`` (m, the box centre) and, when synthesised or re-simulated,
+``truth/pattern`` (the ground-truth pattern index, WH = 0, CD = 1, CP = 2); the run's outputs
+have the pipeline's ``debug/pattern`` (after its voting buffer) and ``debug/pattern_raw``
+(before). The parking target is the last target the person was shown (``target_shown``
+events, with ``x``/``y`` in m). These definitions are ours, written for the quantities the study
+names. Every metric is taken in the horizontal (xy) plane from ``trial_start`` to the trial's end.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..log import Stream
+from ..run import Run
+from .registry import metric
+from .signals import held_at
+
+FAMILY_EFFORT, FAMILY_PARKING, FAMILY_PATTERN = "comanipulation effort", "parking", "pattern recognition"
+DEFAULT_ZONE_M = 0.05  # parking-zone radius when the scenario does not give one
+
+
+def _trial(run: Run, name: str) -> Stream | None:
+    """``name`` of the world from the trial's start (``trial_start``) to its end (``trial_end``)."""
+    s = run.world.streams.get(name)
+    if s is None or not len(s):
+        return None
+    starts = [e.t_ns for e in run.world.events if e.kind == "trial_start"]
+    ends = [e.t_ns for e in run.world.events if e.kind == "trial_end"]
+    part = s.between(starts[0] if starts else int(s.t_ns[0]), (ends[-1] if ends else int(s.t_ns[-1])) + 1)
+    return part if len(part) else None
+
+
+def _xy(s: Stream, a: str = "x", b: str = "y") -> np.ndarray:
+    return s.values[:, [s.columns.index(a), s.columns.index(b)]]
+
+
+def _velocity(run: Run) -> tuple[np.ndarray, np.ndarray] | None:
+    """(times in ns, box velocity in the plane in m/s): ``object/twist`` when present, else
+    central differences of ``object/pose``."""
+    tw = _trial(run, "object/twist")
+    if tw is not None and {"vx", "vy"} <= set(tw.columns):
+        return tw.t_ns, _xy(tw, "vx", "vy")
+    pose = _trial(run, "object/pose")
+    if pose is None or len(pose) < 3:
+        return None
+    return pose.t_ns, np.gradient(_xy(pose), pose.t_ns / 1e9, axis=0)
+
+
+@metric("human_force", "N", FAMILY_EFFORT, lower_is_better=True)
+def human_force(run: Run) -> float:
+    """Mean magnitude of the human's force on the box in the horizontal plane (|F_H,xy|) over the trial."""
+    s = _trial(run, "human/wrench")
+    return float(np.linalg.norm(_xy(s, "fx", "fy"), axis=1).mean()) if s is not None else float("nan")
+
+
+@metric("object_velocity", "m/s", FAMILY_EFFORT, lower_is_better=False)
+def object_velocity(run: Run) -> float:
+    """Mean speed of the box in the horizontal plane over the trial."""
+    v = _velocity(run)
+    return float(np.linalg.norm(v[1], axis=1).mean()) if v is not None else float("nan")
+
+
+@metric("human_power", "W", FAMILY_EFFORT, lower_is_better=True)
+def human_power(run: Run) -> float:
+    """Mean absolute mechanical power the human puts into the box, |F_H,xy · v_xy|, over the trial
+    (pushing and braking both cost effort, so the absolute value)."""
+    s, v = _trial(run, "human/wrench"), _velocity(run)
+    if s is None or v is None:
+        return float("nan")
+    vel = held_at(Stream("v", v[0], v[1], ("vx", "vy")), s.t_ns)
+    ok = np.isfinite(vel).all(axis=1)
+    return float(np.abs((_xy(s, "fx", "fy")[ok] * vel[ok]).sum(axis=1)).mean()) if ok.any() else float("nan")
+
+
+def _parking(run: Run) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """(times ns, box xy, final target xy, zone radius m) for the parking metrics."""
+    shown = [e for e in run.world.events if e.kind == "target_shown" and "x" in e.data]
+    pose = _trial(run, "object/pose")
+    if not shown or pose is None or len(pose) < 2:
+        return None
+    target = np.array([float(shown[-1].data["x"]), float(shown[-1].data["y"])])
+    radius = float(shown[-1].data.get("radius_m", DEFAULT_ZONE_M))
+    return pose.t_ns, _xy(pose), target, radius
+
+
+@metric("settling_time", "s", FAMILY_PARKING, lower_is_better=True)
+def settling_time(run: Run) -> float:
+    """Seconds from the trial's start until the box enters the final parking zone for the last time
+    (and stays there); the whole trial when it never stays inside."""
+    p = _parking(run)
+    if p is None:
+        return float("nan")
+    t, xy, target, r = p
+    inside = np.linalg.norm(xy - target, axis=1) <= r
+    if not inside[-1]:
+        return (t[-1] - t[0]) / 1e9
+    outside = np.flatnonzero(~inside)
+    entry = t[outside[-1] + 1] if outside.size else t[0]
+    return (int(entry) - int(t[0])) / 1e9
+
+
+@metric("overshoots", "count", FAMILY_PARKING, lower_is_better=True)
+def overshoots(run: Run) -> float:
+    """Times the box passes beyond the final target along the line from its start position to the
+    target by more than the zone radius and comes back (each excursion counted once)."""
+    p = _parking(run)
+    if p is None:
+        return float("nan")
+    t, xy, target, r = p
+    axis = target - xy[0]
+    length = float(np.linalg.norm(axis))
+    if length < r:
+        return 0.0
+    along = (xy - xy[0]) @ (axis / length)  # m along the approach line
+    beyond = along > length + r
+    return float(np.count_nonzero(np.diff(beyond.astype(int)) == 1) + int(beyond[0]))
+
+
+@metric("rise_time", "s", FAMILY_PARKING, lower_is_better=True)
+def rise_time(run: Run) -> float:
+    """Seconds the box takes to go from 10 % to 90 % of the way from its start to the final target
+    (distance along the approach line, first crossings)."""
+    p = _parking(run)
+    if p is None:
+        return float("nan")
+    t, xy, target, _ = p
+    axis = target - xy[0]
+    length = float(np.linalg.norm(axis))
+    if length == 0:
+        return float("nan")
+    frac = (xy - xy[0]) @ axis / length**2
+    lo, hi = np.flatnonzero(frac >= 0.1), np.flatnonzero(frac >= 0.9)
+    if not lo.size or not hi.size:
+        return float("nan")
+    return (int(t[hi[0]]) - int(t[lo[0]])) / 1e9
+
+
+@metric("parking_error", "m", FAMILY_PARKING, lower_is_better=True)
+def parking_error(run: Run) -> float:
+    """Distance between the box and the final target at the trial's end."""
+    p = _parking(run)
+    return float(np.linalg.norm(p[1][-1] - p[2])) if p is not None else float("nan")
+
+
+def _patterns(run: Run, stream: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(ticks ns, predicted index, true index) on the run's ticks that have a truth."""
+    truth = run.world.streams.get("truth/pattern")
+    pred = run.outputs.streams.get(stream)
+    if truth is None or pred is None or not len(truth) or not len(pred):
+        return None
+    held = held_at(truth, pred.t_ns)[:, 0]
+    ok = np.isfinite(held) & (held >= 0)
+    return pred.t_ns[ok], pred.values[ok, 0], held[ok]
+
+
+@metric("pattern_accuracy", "1", FAMILY_PATTERN, lower_is_better=False)
+def pattern_accuracy(run: Run) -> float:
+    """Fraction of control ticks at which the pipeline's pattern (after its voting buffer) equals the
+    ground truth (``truth/pattern``)."""
+    r = _patterns(run, "debug/pattern")
+    return float((r[1] == r[2]).mean()) if r is not None and len(r[0]) else float("nan")
+
+
+@metric("pattern_accuracy_raw", "1", FAMILY_PATTERN, lower_is_better=False)
+def pattern_accuracy_raw(run: Run) -> float:
+    """Fraction of control ticks at which the classifier's own output, before the voting buffer
+    (``debug/pattern_raw``), equals the ground truth."""
+    r = _patterns(run, "debug/pattern_raw")
+    return float((r[1] == r[2]).mean()) if r is not None and len(r[0]) else float("nan")
+
+
+@metric("detection_latency", "s", FAMILY_PATTERN, lower_is_better=True)
+def detection_latency(run: Run) -> float:
+    """Mean seconds from each onset of a true conflict (truth turning from WH to CD or CP) to the
+    first tick at which the pipeline reports that conflict; onsets never detected before the
+    conflict ends count with the conflict's whole duration."""
+    r = _patterns(run, "debug/pattern")
+    if r is None or not len(r[0]):
+        return float("nan")
+    t, pred, truth = r
+    onsets = np.flatnonzero((truth[1:] != 0) & (truth[:-1] == 0)) + 1
+    delays = []
+    for i in onsets:
+        same = truth[i:] == truth[i]
+        end = i + (np.argmin(same) if not same.all() else len(same))
+        hit = np.flatnonzero(pred[i:end] == truth[i])
+        delays.append((int(t[i + hit[0]] if hit.size else t[end - 1]) - int(t[i])) / 1e9)
+    return float(np.mean(delays)) if delays else float("nan")
