@@ -51,6 +51,8 @@ class Job:
 
     ``params`` may be given as a mapping; it is kept as sorted ``(name, value)`` pairs so that
     a Job is hashable. ``vectorised=False`` takes the engine's step-by-step path (same outputs).
+    ``mode="closed"`` re-simulates the log's participant and trial in its scenario's world
+    against the pipeline instead, stepped at ``rate_hz`` (the scenario's ``rate_hz`` is its own).
     """
 
     log: str
@@ -59,8 +61,11 @@ class Job:
     rate_hz: float = 100.0
     params: tuple = ()
     vectorised: bool = True
+    mode: str = "open"
 
     def __post_init__(self) -> None:
+        if self.mode not in ("open", "closed"):
+            raise ValueError(f"a job's mode is 'open' or 'closed', not {self.mode!r}")
         object.__setattr__(self, "log", str(self.log))
         object.__setattr__(self, "params", tuple(sorted(dict(self.params).items())))
 
@@ -74,6 +79,7 @@ class Job:
             "seed": self.seed,
             "rate_hz": float(self.rate_hz),
             "vectorised": self.vectorised,
+            "mode": self.mode,
             "version": __version__,
         }
         text = json.dumps(spec, sort_keys=True, default=str)
@@ -111,10 +117,14 @@ def plan(
     seeds: Sequence[int],
     rate_hz: float = 100.0,
     vectorised: bool = True,
+    mode: str = "open",
+    params: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> list[Job]:
-    """Every (log, pipeline, seed) combination, sorted by log path, pipeline name, seed."""
+    """Every (log, pipeline, seed) combination, sorted by log path, pipeline name, seed;
+    ``params[pipeline]`` are that pipeline's parameters (a trained model's path, say)."""
+    params = params or {}
     return [
-        Job(log, name, int(seed), rate_hz, vectorised=vectorised)
+        Job(log, name, int(seed), rate_hz, tuple(params.get(name, {}).items()), vectorised, mode)
         for log in sorted({str(p) for p in logs})
         for name in sorted(set(pipelines))
         for seed in sorted(set(seeds))
@@ -145,18 +155,32 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
 
 
-def run_job(job: Job, out_dir: str | Path, evaluate: Evaluate | None = None) -> JobResult:
-    """Run one job into ``out_dir/<key>/``. Never raises: a failure is an ``error`` result."""
-    from .engine import run_open_loop
+def _replay(job: Job) -> Run:
+    from .engine import run_closed_loop, run_open_loop
     from .pipelines import make_pipeline
     from .readers import open_log
+
+    pipeline = make_pipeline(job.pipeline, **dict(job.params))
+    log = open_log(job.log)
+    if job.mode == "open":
+        return run_open_loop(log, pipeline, job.rate_hz, job.seed, vectorised=job.vectorised)
+    from .scenarios import closed_loop_for
+
+    meta = dict(log.metadata)
+    scen, world, human, task = closed_loop_for(meta, job.seed)
+    return run_closed_loop(
+        world, human, pipeline, task, rate_hz=job.rate_hz, seed=job.seed, max_s=scen.max_s, metadata=meta
+    )
+
+
+def run_job(job: Job, out_dir: str | Path, evaluate: Evaluate | None = None) -> JobResult:
+    """Run one job into ``out_dir/<key>/``. Never raises: a failure is an ``error`` result."""
     from .run import save_run
 
     key = job.key()
     folder = Path(out_dir) / key
     try:
-        pipeline = make_pipeline(job.pipeline, **dict(job.params))
-        run = run_open_loop(open_log(job.log), pipeline, job.rate_hz, job.seed, vectorised=job.vectorised)
+        run = _replay(job)
         save_run(run, folder, inputs=[job.log])
         rows = _plain((evaluate or default_evaluate)(run))
         # written last: with the manifest it marks the job as done for resume
@@ -173,7 +197,7 @@ def _finished(job: Job, key: str, folder: Path, input_sha: str) -> JobResult | N
     try:
         manifest = json.loads((folder / "manifest.json").read_text())
         params = dict(make_pipeline(job.pipeline, **dict(job.params)).params)  # defaults filled in
-        config = dataclasses.asdict(RunConfig(job.pipeline, job.seed, job.rate_hz, "open", params))
+        config = dataclasses.asdict(RunConfig(job.pipeline, job.seed, job.rate_hz, job.mode, params))
         expected = json.loads(json.dumps(config, default=str))  # as the manifest holds it
         matches = (
             manifest["inputs"] == {Path(job.log).name: input_sha}

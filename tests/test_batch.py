@@ -12,6 +12,7 @@ import pytest
 from replay.batch import Job, local_cluster, plan, run_job, run_sweep
 from replay.readers.writers import write_mcap
 from replay.scenarios.reaching import synthesize
+from replay.synthetic import comanipulation_like
 
 PIPELINES = ("nearest-goal", "complementary-goal")
 FILES = ("results.parquet", "results.csv", "sweep.json")
@@ -154,3 +155,19 @@ def test_custom_evaluate_rows_survive_resume(logs, tmp_path):
     assert list(table.columns[-3:]) == ["part", "ticks", "x"]
     assert run_sweep(jobs, out, evaluate=two_rows, progress=False).statuses() == ["skipped", "skipped"]
     assert (out / "results.parquet").read_bytes() == first
+
+
+def test_closed_loop_jobs_are_the_same_on_dask_and_need_a_world(logs, tmp_path, scheduler):
+    jobs = plan(logs[:2], PIPELINES, [0], rate_hz=100.0, mode="closed")
+    serial = run_sweep(jobs, tmp_path / "serial", progress=False)
+    dask = run_sweep(jobs, tmp_path / "dask", executor="dask", scheduler=scheduler, progress=False)
+    assert serial.statuses() == dask.statuses() == ["ok"] * 4
+    a, b = _bytes(serial.out_dir), _bytes(dask.out_dir)
+    assert a == b and any(Path(k).name == "world.parquet" for k in a)  # re-simulated worlds saved
+    assert Job(logs[0], "nearest-goal", mode="closed").key() != Job(logs[0], "nearest-goal").key()
+    other = tmp_path / "other.mcap"
+    write_mcap(comanipulation_like(2.0), other)
+    (bad,) = run_sweep([Job(other, "nearest-goal", mode="closed")], tmp_path / "bad", progress=False).results
+    assert bad.status == "error" and "closed loop needs a log of a scenario with a world" in bad.error
+    with pytest.raises(ValueError, match="'open' or 'closed'"):
+        Job(logs[0], "nearest-goal", mode="sideways")

@@ -54,37 +54,50 @@ def run_comparison(
     scheduler: str | None = None,
     design: dict[str, Any] | None = None,
     progress: bool = True,
+    params: dict[str, dict[str, Any]] | None = None,
 ) -> tuple[Path, Path]:
-    """Run the paired design, store metrics and design, build the report; returns its two files."""
+    """Run the paired design, store metrics and design, build the report; returns its two files.
+
+    Open loop replays every log through every pipeline; ``closed_loop`` re-simulates each log's
+    participant and trial in its scenario's world instead. ``params[pipeline]`` are passed to
+    that pipeline (a trained model, say)."""
     from ..pipelines import make_pipeline
 
+    params = dict(params or {})
     for name in pipelines:  # fail before any work on a misspelt pipeline
-        make_pipeline(name)
+        make_pipeline(name, **params.get(name, {}))
     out.mkdir(parents=True, exist_ok=True)
     seed_list = list(range(seeds))
-    if closed_loop:
-        rows, errors = _closed_loop(logs, pipelines, seed_list, out)
-    else:
-        from ..batch import plan, run_sweep
+    from ..batch import plan, run_sweep
 
-        jobs = plan([str(p) for p in logs], list(pipelines), seed_list)
-        sweep = run_sweep(
-            jobs,
-            out / "runs",
-            executor=executor,
-            workers=workers,
-            scheduler=scheduler,
-            progress=progress,
-            evaluate=evaluate_run,
+    if closed_loop:
+        jobs = plan(
+            [str(p) for p in logs],
+            list(pipelines),
+            seed_list,
+            _closed_rate(logs),
+            mode="closed",
+            params=params,
         )
-        rows = [r for res in sweep.results for r in res.rows]
-        errors = [
-            {"log": res.job.log, "pipeline": res.job.pipeline, "seed": res.job.seed, "error": res.error}
-            for res in sweep.results
-            if res.status == "error"
-        ]
-        recordings = _recordings(out, [r for r in sweep.results if r.status != "error"])
-        design = {**(design or {}), "recordings": recordings}
+    else:
+        jobs = plan([str(p) for p in logs], list(pipelines), seed_list, params=params)
+    sweep = run_sweep(
+        jobs,
+        out / "runs",
+        executor=executor,
+        workers=workers,
+        scheduler=scheduler,
+        progress=progress,
+        evaluate=evaluate_run,
+    )
+    rows = [r for res in sweep.results for r in res.rows]
+    errors = [
+        {"log": res.job.log, "pipeline": res.job.pipeline, "seed": res.job.seed, "error": res.error}
+        for res in sweep.results
+        if res.status == "error"
+    ]
+    recordings = _recordings(out, [r for r in sweep.results if r.status != "error"])
+    design = {**(design or {}), "recordings": recordings}
     write_metrics(rows, out)
     df = pd.read_parquet(out / "metrics.parquet") if rows else pd.DataFrame()
     from .. import __version__
@@ -128,37 +141,15 @@ def _recordings(out: Path, results: list) -> list[str]:
     return sorted(paths)
 
 
-def _closed_loop(logs, pipelines, seeds, out: Path) -> tuple[list[dict], list[dict]]:
-    """Re-simulate each log's participant in the reaching world against every pipeline."""
-    from ..engine import run_closed_loop
-    from ..pipelines import make_pipeline
+def _closed_rate(logs: Sequence[Path]) -> float:
+    """The closed-loop tick rate of the logs' scenario; every log must name one with a world."""
     from ..readers import open_log
-    from ..run import save_run
-    from ..scenarios.reaching import DEFAULT_OBJECTS, ROBOT_HOME, ReachingHuman, ReachingWorld
+    from ..scenarios import closed_loop_for
 
-    rows, errors = [], []
-    for path in logs:
-        meta = dict(open_log(path).metadata)
-        if meta.get("scenario") != "reaching":
-            errors.append(
-                {"log": str(path), "error": "closed loop needs a reaching log (its world and human)"}
-            )
-            continue
-        scen = meta.get("scenario_description") or {
-            "objects": {k: list(v) for k, v in DEFAULT_OBJECTS.items()},
-            "robot_home": list(ROBOT_HOME),
-        }
-        objects = {k: tuple(v) for k, v in scen["objects"].items()}
-        for name in pipelines:
-            for seed in seeds:
-                world, human = (
-                    ReachingWorld(objects),
-                    ReachingHuman(int(meta.get("participant", 1)), seed, objects=dict(objects)),
-                )
-                run = run_closed_loop(world, human, make_pipeline(name), scen, seed=seed, metadata=meta)
-                save_run(run, out / "runs" / str(meta.get("log_id")) / name / f"seed-{seed}", inputs=[path])
-                rows += evaluate_run(run)
-    return rows, errors
+    rates = {closed_loop_for(dict(open_log(path).metadata), 0)[0].rate_hz for path in logs}
+    if len(rates) != 1:
+        raise ValueError(f"closed loop over logs of scenarios with different rates: {sorted(rates)} Hz")
+    return rates.pop()
 
 
 def build_report(out: str | Path) -> tuple[Path, Path]:

@@ -4,15 +4,23 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 from ..log import Log
 
 
 @dataclass(frozen=True)
 class Scenario:
+    """A study's task. ``closed_loop(metadata, seed)`` gives the ``(world, human, scenario)`` that
+    re-simulate the participant and trial a log's metadata names, stepped at ``rate_hz`` for at
+    most ``max_s`` seconds (None: the scenario has no closed loop)."""
+
     name: str
     summary: str
     synthesize: Callable[..., Log]  # (participant, trial, seed, condition) -> Log
+    closed_loop: Callable[[dict, int], tuple[Any, Any, dict]] | None = None
+    rate_hz: float = 100.0
+    max_s: float = 30.0
 
 
 def scenarios() -> dict[str, Scenario]:
@@ -23,6 +31,7 @@ def scenarios() -> dict[str, Scenario]:
             "reaching",
             "a hand reaching for one of three objects on a table (minimum jerk)",
             reaching.synthesize,
+            reaching.closed_loop_setup,
         ),
     }
 
@@ -39,3 +48,18 @@ def synthesize_logs(
     for p in range(1, participants + 1):
         for t in range(1, trials + 1):
             yield known[name].synthesize(participant=p, trial=t, seed=seed, condition=condition)
+
+
+def closed_loop_for(metadata: dict, seed: int) -> tuple[Scenario, Any, Any, dict]:
+    """The scenario of a log's metadata and its re-simulation: ``(scenario, world, human, task)``."""
+    name = str(metadata.get("scenario", ""))
+    known = scenarios()
+    if name not in known or known[name].closed_loop is None:
+        with_loop = ", ".join(k for k, v in known.items() if v.closed_loop is not None)
+        raise ValueError(
+            f"closed loop needs a log of a scenario with a world and a human model ({with_loop}), "
+            f"not {name or 'a log without a scenario'!r}"
+        )
+    scen = known[name]
+    world, human, task = scen.closed_loop(dict(metadata), seed)
+    return scen, world, human, task

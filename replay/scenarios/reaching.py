@@ -258,3 +258,14 @@ class ReachingHuman:
             np.array([t]), self.start_pos, goal, self.t_start, self.style.duration_s, self.style.curvature
         )[0]
         return HandTarget(self.pos.copy(), self.target)
+
+
+def closed_loop_setup(metadata: dict, seed: int) -> tuple[ReachingWorld, ReachingHuman, dict]:
+    """The world, the participant (from ``metadata["participant"]``, seeded with ``seed``) and the
+    task description (objects in m, the robot's home) that re-simulate a reaching log."""
+    task = dict(metadata.get("scenario_description") or {})
+    task.setdefault("objects", {k: list(v) for k, v in DEFAULT_OBJECTS.items()})
+    task.setdefault("robot_home", list(ROBOT_HOME))
+    objects = {k: tuple(v) for k, v in task["objects"].items()}
+    human = ReachingHuman(int(metadata.get("participant", 1)), seed, objects=dict(objects))
+    return ReachingWorld(objects), human, task
