@@ -182,3 +182,26 @@ def test_bad_questionnaire_is_a_clear_error(tmp_path):
         ],
     )
     assert res.exit_code == 2 and "row 3, column score: not a number: 'high'" in res.output
+
+
+def test_three_pipelines_get_an_omnibus_test_and_post_hoc_pairs():
+    import numpy as np
+
+    from replay.report.summary import test_between
+
+    rng = np.random.default_rng(0)
+    rows = [
+        {"metric": "m", "pipeline": p, "unit": str(u), "value": mu + rng.normal(0, 0.3)}
+        for u in range(10)
+        for p, mu in (("a", 1.0), ("b", 2.0), ("c", 2.1))
+    ]
+    agg = pd.DataFrame(rows)
+    res = test_between(agg, "m", ["a", "b", "c"], "rm-anova")
+    assert res["test"] == "RmAnova" and "the study's analysis" in res["why"]
+    pairs = {(r["a"], r["b"]): r["p"] for r in res["posthoc"]}
+    assert set(pairs) == {("a", "b"), ("a", "c"), ("b", "c")}
+    assert pairs[("a", "b")] < 0.001 and pairs[("b", "c")] > 0.05  # b and c are 0.1 apart, σ = 0.3
+    assert "Tukey HSD: a–b p < .001 ***" in res["report"]
+    skewed = agg.assign(value=np.exp(agg["value"] * 3) * (agg["unit"] == "0").map({True: 50, False: 1}))
+    auto = test_between(skewed, "m", ["a", "b", "c"])
+    assert auto["test"] == "Friedman" and auto["report"].count("–") == 3 and "Nemenyi" in auto["report"]

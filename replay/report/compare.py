@@ -166,7 +166,8 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
         m.name: {"unit": m.unit, "family": m.family, "direction": m.direction, "definition": m.definition}
         for m in metrics().values()
     }
-    summary = summarise(df, info) if len(df) else {"unit": "log_id", "pipelines": [], "metrics": {}}
+    analysis = str(design.get("analysis", "auto"))
+    summary = summarise(df, info, analysis) if len(df) else {"unit": "log_id", "pipelines": [], "metrics": {}}
     (d / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True, default=float) + "\n")
     figures: dict[str, bytes] = {}
     if len(df):

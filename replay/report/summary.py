@@ -47,8 +47,14 @@ def describe(values: np.ndarray, pipeline: str) -> Cell:
     return Cell(pipeline, n, mean, sem, mean - half, mean + half)
 
 
-def test_between(agg: pd.DataFrame, metric: str, pipelines: list[str]) -> dict[str, Any] | None:
-    """The paired comparison of ``metric`` between pipelines, on units present for all of them."""
+def test_between(
+    agg: pd.DataFrame, metric: str, pipelines: list[str], analysis: str = "auto"
+) -> dict[str, Any] | None:
+    """The paired comparison of ``metric`` between pipelines, on units present for all of them.
+
+    With three or more pipelines, ``analysis="auto"`` picks repeated-measures ANOVA (with Tukey
+    HSD) when the paired differences look normal and Friedman (with Nemenyi) otherwise;
+    ``"rm-anova"`` always takes the ANOVA, as a study that reported it did."""
     from .. import stats
 
     wide = agg[agg["metric"] == metric].pivot(index="unit", columns="pipeline", values="value")
@@ -87,22 +93,38 @@ def test_between(agg: pd.DataFrame, metric: str, pipelines: list[str]) -> dict[s
     long = wide.reset_index().melt(id_vars="unit", var_name="pipeline", value_name="value")
     diffs = np.diff(wide.to_numpy(), axis=1)
     normal = all(stats.shapiro(d).normal for d in diffs.T if np.ptp(d) > 0)
-    if normal:
+    if analysis == "rm-anova" or normal:
         res = stats.rm_anova(long, dv="value", within="pipeline", subject="unit")
-        why = "differences between pipelines normal (Shapiro-Wilk): repeated-measures ANOVA"
+        posthoc = [
+            asdict(r) | {"stars": r.stars} for r in stats.tukey_hsd(long, dv="value", between="pipeline")
+        ]
+        pairs = "; ".join(f"{r['a']}–{r['b']} {stats.fmt_p(r['p'])} {r['stars']}" for r in posthoc)
+        why = (
+            "the study's analysis: repeated-measures ANOVA (Greenhouse–Geisser when Mauchly's test rejects "
+            "sphericity), Tukey HSD post hoc"
+            if analysis == "rm-anova"
+            else "differences between pipelines normal (Shapiro-Wilk): repeated-measures ANOVA, Tukey HSD"
+        )
+        post = f"Tukey HSD: {pairs}"
     else:
         res = stats.friedman(long, dv="value", within="pipeline", subject="unit")
-        why = "differences between pipelines not normal (Shapiro-Wilk): Friedman test"
+        ph = stats.friedman_posthoc(long, dv="value", within="pipeline", subject="unit")
+        posthoc = [asdict(r) | {"stars": r.stars} for r in ph.rows]
+        post = "Nemenyi: " + "; ".join(
+            f"{r['a']}–{r['b']} {stats.fmt_p(r['p'])} {r['stars']}" for r in posthoc
+        )
+        why = "differences between pipelines not normal (Shapiro-Wilk): Friedman test, Nemenyi post hoc"
     return {
         "test": type(res).__name__,
         "why": why,
-        "report": res.report(),
+        "report": f"{res.report()}; {post}",
         "stars": res.stars,
         "detail": asdict(res),
+        "posthoc": posthoc,
     }
 
 
-def summarise(df: pd.DataFrame, metric_info: dict[str, dict]) -> dict[str, Any]:
+def summarise(df: pd.DataFrame, metric_info: dict[str, dict], analysis: str = "auto") -> dict[str, Any]:
     """Everything the report shows, as plain data (written to ``summary.json``)."""
     pipelines = sorted(df["pipeline"].unique())
     agg, unit = per_unit(df)
@@ -113,5 +135,9 @@ def summarise(df: pd.DataFrame, metric_info: dict[str, dict]) -> dict[str, Any]:
         if all(c["n"] == 0 for c in cells):
             continue  # not applicable to these runs (NaN everywhere)
         info = metric_info.get(metric, {})
-        out["metrics"][metric] = {**info, "cells": cells, "test": test_between(agg, metric, pipelines)}
+        out["metrics"][metric] = {
+            **info,
+            "cells": cells,
+            "test": test_between(agg, metric, pipelines, analysis),
+        }
     return out
