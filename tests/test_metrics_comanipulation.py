@@ -88,4 +88,8 @@ def test_pattern_metrics():
     assert m("pattern_accuracy_raw", run) < m("pattern_accuracy", run)
     # 0.5 s for the CD; the CP is missed and counts with its duration up to its last tick (0.99 s)
     assert m("detection_latency", run) == pytest.approx((0.5 + 0.99) / 2)
+    confused = pred.copy()
+    confused[700:760] = 1  # 60 of the 100 CP ticks taken for CD
+    assert m("pattern_cd_cp_confusion", make_run(truth, confused)) == pytest.approx(60 / 300)
+    assert m("pattern_cd_cp_confusion", run) == 0.0
     assert np.isnan(m("pattern_accuracy", make_run()))

@@ -189,3 +189,18 @@ def detection_latency(run: Run) -> float:
         hit = np.flatnonzero(pred[i:end] == truth[i])
         delays.append((int(t[i + hit[0]] if hit.size else t[end - 1]) - int(t[i])) / 1e9)
     return float(np.mean(delays)) if delays else float("nan")
+
+
+@metric("pattern_cd_cp_confusion", "1", FAMILY_PATTERN, lower_is_better=True)
+def pattern_cd_cp_confusion(run: Run) -> float:
+    """Of the control ticks whose true pattern is a conflict (CD or CP), the fraction the pipeline
+    (after its voting buffer) reports as the other conflict: CD taken for CP or CP for CD."""
+    r = _patterns(run, "debug/pattern")
+    if r is None:
+        return float("nan")
+    _, pred, truth = r
+    conflict = truth > 0
+    if not conflict.any():
+        return float("nan")
+    other = 3 - truth[conflict]  # CD (1) <-> CP (2)
+    return float((pred[conflict] == other).mean())

@@ -177,7 +177,27 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
             figures[f"{name}-paired.png"] = paired_figure(name, agg, summary["pipelines"], unit)
             figures[f"{name}-dist.png"] = distribution_figure(name, df, summary["pipelines"])
     refs = _references(design, summary)
-    return write_documents(d, design, summary, figures, refs, _questionnaire(d))
+    return write_documents(
+        d, design, summary, figures, refs, _questionnaire(d), _sections(d, design, summary)
+    )
+
+
+def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
+    """A preset's extra sections: notes on the design, its training step, its findings checked."""
+    from . import findings
+
+    out = []
+    if design.get("notes"):
+        out.append(["", "## Notes on the design", "", *(f"- {n}" for n in design["notes"])])
+    training = d / "train" / "table43.md"
+    if training.is_file():
+        body = [ln for ln in training.read_text().splitlines() if not ln.startswith("# ")]
+        out.append(["", "## Training: the interaction-pattern classifiers", "", *body])
+    if design.get("findings"):
+        checked = findings.check_all(design["findings"], summary)
+        (d / "findings.json").write_text(json.dumps(checked, indent=2, sort_keys=True) + "\n")
+        out.append(findings.markdown(checked))
+    return out
 
 
 def _questionnaire(d: Path) -> list[str] | None:

@@ -135,6 +135,25 @@ def _html_table(rows: list[list[str]]) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def _md_block_to_html(lines: list[str]) -> str:
+    """A small Markdown block (``##`` headings, pipe tables, ``- `` items, paragraphs) as HTML."""
+    out, table = [], []
+    for ln in [*lines, ""]:
+        if ln.startswith("|"):
+            table.append(ln)
+            continue
+        if table:
+            out.append(_md_to_html_table(table))
+            table = []
+        if ln.startswith("## "):
+            out.append(f"<h2>{html.escape(ln[3:])}</h2>")
+        elif ln.startswith("- "):
+            out.append(f"<p>• {html.escape(ln[2:])}</p>")
+        elif ln.strip():
+            out.append(f"<p>{html.escape(ln)}</p>")
+    return "\n".join(out)
+
+
 def _md_to_html_table(lines: list[str]) -> str:
     """A Markdown pipe table (header, rule, rows) as an HTML table."""
     rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines if ln.startswith("|")]
@@ -155,8 +174,12 @@ def write_documents(
     figures: dict[str, bytes],
     references: list[dict] | None = None,
     questionnaire: list[str] | None = None,
+    sections: list[list[str]] | None = None,
 ) -> tuple[Path, Path]:
-    """``report.md`` (figures as files) and ``report.html`` (figures embedded)."""
+    """``report.md`` (figures as files) and ``report.html`` (figures embedded).
+
+    ``sections`` are extra Markdown blocks (a ``## title`` line, paragraphs, pipe tables) placed
+    after the published figures: a preset's training step, its findings."""
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     for name, data in figures.items():
@@ -230,6 +253,9 @@ def write_documents(
                 + "</tr>"
             )
         htm.append("</table>")
+    for block in sections or []:
+        md += block
+        htm.append(_md_block_to_html(block))
     if questionnaire:
         md += questionnaire
         htm += ["<h2>Questionnaires</h2>", _md_to_html_table(questionnaire)]

@@ -1,0 +1,86 @@
+"""Published findings, checked against our results: which does a synthetic study reproduce?
+
+A preset lists the study's qualitative findings as data, so that a report rebuilt from stored
+results checks them again. Each finding is a dict with a ``claim`` (the sentence shown) and
+one of these forms, all on the per-pipeline means of the report's summary:
+
+- ``{"metric": M, "pipeline": P, "rank": "highest" | "lowest"}``: P's mean of M is the largest
+  (smallest) of all pipelines';
+- ``{"metric": M, "pipeline": P, "below": Q}`` (or ``"above"``): P's mean of M is smaller
+  (larger) than Q's;
+- ``{"metric": M, "above_metric": N, "pipelines": [P, ...]}``: for each P, its mean of M is
+  larger than its mean of N.
+
+A finding whose numbers are missing (a metric not computed, a pipeline not run) is reported as
+"not checked", never as reproduced.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+
+def _means(summary: dict[str, Any], metric: str) -> dict[str, float]:
+    cells = summary.get("metrics", {}).get(metric, {}).get("cells", [])
+    return {c["pipeline"]: c["mean"] for c in cells if c.get("mean") is not None and math.isfinite(c["mean"])}
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def check(finding: dict[str, Any], summary: dict[str, Any]) -> dict[str, Any]:
+    """``finding`` with ``result`` ("reproduced", "not reproduced" or "not checked") and ``detail``."""
+    metric = finding["metric"]
+    means = _means(summary, metric)
+
+    def out(ok: bool | None, detail: str) -> dict[str, Any]:
+        result = "not checked" if ok is None else "reproduced" if ok else "not reproduced"
+        return {**finding, "result": result, "detail": detail}
+
+    if "rank" in finding:
+        p = finding["pipeline"]
+        if p not in means or len(means) < 2:
+            return out(None, f"no {metric} for {p} and another pipeline")
+        pick = max if finding["rank"] == "highest" else min
+        best = pick(means, key=means.get)
+        order = ", ".join(f"{k} {_fmt(v)}" for k, v in sorted(means.items(), key=lambda kv: -kv[1]))
+        return out(best == p, f"{metric}: {order}")
+    if "below" in finding or "above" in finding:
+        p, q = finding["pipeline"], finding.get("below", finding.get("above"))
+        if p not in means or q not in means:
+            return out(None, f"no {metric} for {p} or {q}")
+        ok = means[p] < means[q] if "below" in finding else means[p] > means[q]
+        return out(ok, f"{metric}: {p} {_fmt(means[p])}, {q} {_fmt(means[q])}")
+    if "above_metric" in finding:
+        other = _means(summary, finding["above_metric"])
+        pipes = [p for p in finding["pipelines"] if p in means and p in other]
+        if not pipes:
+            return out(
+                None, f"no {metric} and {finding['above_metric']} for {', '.join(finding['pipelines'])}"
+            )
+        parts = [f"{p}: {_fmt(means[p])} vs {_fmt(other[p])}" for p in pipes]
+        return out(
+            all(means[p] > other[p] for p in pipes),
+            f"{metric} vs {finding['above_metric']}: " + "; ".join(parts),
+        )
+    raise ValueError(f"finding {finding.get('claim', finding)!r} has no rank, below/above or above_metric")
+
+
+def check_all(findings: list[dict[str, Any]], summary: dict[str, Any]) -> list[dict[str, Any]]:
+    return [check(f, summary) for f in findings]
+
+
+def markdown(checked: list[dict[str, Any]]) -> list[str]:
+    """The report's section: one row per finding."""
+    lines = [
+        "",
+        "## Published findings: reproduced here?",
+        "",
+        "| finding | here | our numbers | source |",
+        "|---|---|---|---|",
+    ]
+    for f in checked:
+        lines.append(f"| {f['claim']} | {f['result']} | {f['detail']} | {f.get('source', '')} |")
+    return lines
