@@ -69,6 +69,20 @@ def test_parking_metrics():
     assert m("parking_error", run) == pytest.approx(0.0, abs=1e-12)
 
 
+def test_parking_metrics_are_taken_per_sub_task():
+    run = make_run()
+    # a second sub-task from 6 s: the target moves to x = 0.2 m, never reached (the box stays at 0.5)
+    events = (
+        *[e for e in run.world.events if e.kind != "trial_end"],
+        Event(6 * S, "subtask_end", {"subtask": 0}),
+        Event(6 * S, "target_shown", {"target": "C", "x": 0.2, "y": 0.0, "subtask": 1}),
+        Event(10 * S, "trial_end", {}),
+    )
+    two = Run(run.config, run.outputs, run.world.replace(events=events))
+    assert m("parking_error", two) == pytest.approx((0.0 + 0.3) / 2)
+    assert m("settling_time", two) == pytest.approx((5.75 + 4.0) / 2, abs=0.011)  # never settles: 4 s
+
+
 def test_parking_metrics_need_a_target():
     run = make_run()
     world = run.world.replace(events=tuple(e for e in run.world.events if e.kind != "target_shown"))

@@ -75,25 +75,35 @@ def human_power(run: Run) -> float:
     return float(np.abs((_xy(s, "fx", "fy")[ok] * vel[ok]).sum(axis=1)).mean()) if ok.any() else float("nan")
 
 
-def _parking(run: Run) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
-    """(times ns, box xy, final target xy, zone radius m) for the parking metrics."""
-    shown = [e for e in run.world.events if e.kind == "target_shown" and "x" in e.data]
+def _parking(run: Run) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+    """Per sub-task (times ns, box xy, its final target xy, zone radius m) for the parking metrics.
+
+    A sub-task runs from its first ``target_shown`` event to its ``subtask_end`` (else the
+    trial's end); its final target is the last one shown in it (events carry ``subtask``)."""
     pose = _trial(run, "object/pose")
-    if not shown or pose is None or len(pose) < 2:
-        return None
-    target = np.array([float(shown[-1].data["x"]), float(shown[-1].data["y"])])
-    radius = float(shown[-1].data.get("radius_m", DEFAULT_ZONE_M))
-    return pose.t_ns, _xy(pose), target, radius
+    shown = [e for e in run.world.events if e.kind == "target_shown" and "x" in e.data]
+    if pose is None or len(pose) < 2 or not shown:
+        return []
+    ends = {int(e.data.get("subtask", 0)): e.t_ns for e in run.world.events if e.kind == "subtask_end"}
+    out = []
+    for k in sorted({int(e.data.get("subtask", 0)) for e in shown}):
+        mine = [e for e in shown if int(e.data.get("subtask", 0)) == k]
+        part = pose.between(mine[0].t_ns, ends.get(k, int(pose.t_ns[-1])) + 1)
+        if len(part) < 2:
+            continue
+        target = np.array([float(mine[-1].data["x"]), float(mine[-1].data["y"])])
+        out.append((part.t_ns, _xy(part), target, float(mine[-1].data.get("radius_m", DEFAULT_ZONE_M))))
+    return out
 
 
-@metric("settling_time", "s", FAMILY_PARKING, lower_is_better=True)
-def settling_time(run: Run) -> float:
-    """Seconds from the trial's start until the box enters the final parking zone for the last time
-    (and stays there); the whole trial when it never stays inside."""
-    p = _parking(run)
-    if p is None:
-        return float("nan")
-    t, xy, target, r = p
+def _per_subtask(run: Run, fn) -> float:
+    """The mean over sub-tasks of ``fn(t, xy, target, radius)`` (NaN values left out)."""
+    values = [fn(*p) for p in _parking(run)]
+    values = [v for v in values if np.isfinite(v)]
+    return float(np.mean(values)) if values else float("nan")
+
+
+def _settling(t: np.ndarray, xy: np.ndarray, target: np.ndarray, r: float) -> float:
     inside = np.linalg.norm(xy - target, axis=1) <= r
     if not inside[-1]:
         return (t[-1] - t[0]) / 1e9
@@ -102,14 +112,7 @@ def settling_time(run: Run) -> float:
     return (int(entry) - int(t[0])) / 1e9
 
 
-@metric("overshoots", "count", FAMILY_PARKING, lower_is_better=True)
-def overshoots(run: Run) -> float:
-    """Times the box passes beyond the final target along the line from its start position to the
-    target by more than the zone radius and comes back (each excursion counted once)."""
-    p = _parking(run)
-    if p is None:
-        return float("nan")
-    t, xy, target, r = p
+def _overshoots(t: np.ndarray, xy: np.ndarray, target: np.ndarray, r: float) -> float:
     axis = target - xy[0]
     length = float(np.linalg.norm(axis))
     if length < r:
@@ -119,18 +122,11 @@ def overshoots(run: Run) -> float:
     return float(np.count_nonzero(np.diff(beyond.astype(int)) == 1) + int(beyond[0]))
 
 
-@metric("rise_time", "s", FAMILY_PARKING, lower_is_better=True)
-def rise_time(run: Run) -> float:
-    """Seconds the box takes to go from 10 % to 90 % of the way from its start to the final target
-    (distance along the approach line, first crossings)."""
-    p = _parking(run)
-    if p is None:
-        return float("nan")
-    t, xy, target, _ = p
+def _rise(t: np.ndarray, xy: np.ndarray, target: np.ndarray, r: float) -> float:
     axis = target - xy[0]
     length = float(np.linalg.norm(axis))
-    if length == 0:
-        return float("nan")
+    if length < r:
+        return float("nan")  # started inside the zone: nothing to rise
     frac = (xy - xy[0]) @ axis / length**2
     lo, hi = np.flatnonzero(frac >= 0.1), np.flatnonzero(frac >= 0.9)
     if not lo.size or not hi.size:
@@ -138,11 +134,31 @@ def rise_time(run: Run) -> float:
     return (int(t[hi[0]]) - int(t[lo[0]])) / 1e9
 
 
+@metric("settling_time", "s", FAMILY_PARKING, lower_is_better=True)
+def settling_time(run: Run) -> float:
+    """Seconds from a sub-task's first target until the box enters its final parking zone for the
+    last time (and stays there; the whole sub-task when it never stays), mean over sub-tasks."""
+    return _per_subtask(run, _settling)
+
+
+@metric("overshoots", "count", FAMILY_PARKING, lower_is_better=True)
+def overshoots(run: Run) -> float:
+    """Times the box passes beyond a sub-task's final target, along the line from where the sub-task
+    started to the target, by more than the zone radius (each excursion once), mean over sub-tasks."""
+    return _per_subtask(run, _overshoots)
+
+
+@metric("rise_time", "s", FAMILY_PARKING, lower_is_better=True)
+def rise_time(run: Run) -> float:
+    """Seconds the box takes to go from 10 % to 90 % of the way from where a sub-task started to its
+    final target (along the approach line, first crossings), mean over sub-tasks."""
+    return _per_subtask(run, _rise)
+
+
 @metric("parking_error", "m", FAMILY_PARKING, lower_is_better=True)
 def parking_error(run: Run) -> float:
-    """Distance between the box and the final target at the trial's end."""
-    p = _parking(run)
-    return float(np.linalg.norm(p[1][-1] - p[2])) if p is not None else float("nan")
+    """Distance between the box and a sub-task's final target at the sub-task's end, mean over sub-tasks."""
+    return _per_subtask(run, lambda t, xy, target, r: float(np.linalg.norm(xy[-1] - target)))
 
 
 def _patterns(run: Run, stream: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
