@@ -120,6 +120,10 @@ def convert(
     salvage: Annotated[
         bool, typer.Option("--salvage", help="Convert what is readable before any damage.")
     ] = False,
+    labels: Annotated[
+        Path | None,
+        typer.Option(help="A label store: write its labels of the log on /hrc_replay/labels (MCAP only)."),
+    ] = None,
 ) -> None:
     """Convert a log to MCAP (ROS2 profile), a ROS1 bag, a ROS2 bag or Parquet."""
     from .readers import open_log
@@ -130,8 +134,20 @@ def convert(
         raise ValueError(f"--format must be one of {', '.join(FORMATS)}, not {fmt!r}")
     if dst.resolve() == src.resolve():
         raise ValueError(f"{dst}: the output would overwrite the input")
+    if labels is not None and fmt != "mcap":
+        raise ValueError(f"--labels: only MCAP output has a label channel, not {fmt}")
     log = open_log(src, mapping=mapping, salvage=salvage)
-    write_log(log, dst, fmt)
+    if labels is not None:
+        from .labeling import LabelStore
+        from .readers.label_channel import write_mcap_with_labels
+
+        store, log_id = LabelStore(labels), _log_id(log, src)
+        docs = [store.load(log_id, a) for a in store.annotators(log_id)]
+        write_mcap_with_labels(log, dst, docs)
+        n_seg = sum(len(d.segments) for d in docs)
+        err.print(f"labels: {n_seg} segments of {log_id} by {len(docs)} annotators", markup=False)
+    else:
+        write_log(log, dst, fmt)
     for w in log.warnings:
         err.print(f"warning: {w}", markup=False)
     n = sum(len(s) for s in log.streams.values())
@@ -341,6 +357,56 @@ def features(
     err.print(f"wrote {out}: {len(table)} rows from {len(paths)} logs; labels: {counts}", markup=False)
 
 
+@app.command()
+@friendly
+def train(
+    source: Annotated[
+        list[str], typer.Argument(help="Logs, directories or globs of logs, or one feature table (.parquet).")
+    ],
+    out: Annotated[Path, typer.Option(help="Directory for the training report and the model files.")],
+    models: Annotated[str, typer.Option(help="Comma-separated: rf, svm, mlp, rules.")] = "rf,svm,mlp,rules",
+    feature_set: Annotated[
+        str, typer.Option("--features", help="all (30) or force (the 15 force features).")
+    ] = "all",
+    grid: Annotated[
+        str, typer.Option(help="full (the study's grids, ten CVs) or quick (one each, 3 CVs).")
+    ] = "full",
+    labels: Annotated[
+        Path | None, typer.Option(help="A label store: take segments from it instead of the logs' own.")
+    ] = None,
+    annotator: Annotated[str, typer.Option(help="Whose labels, with --labels.")] = "",
+    per: Annotated[
+        str, typer.Option(help="Rows of the feature table built from logs: window or tick.")
+    ] = "window",
+    window_s: Annotated[float, typer.Option(help="Window length for --per window (s).")] = 0.16,
+    seed: Annotated[int, typer.Option(help="Seed of the K-fold shuffles, subsamples and models.")] = 0,
+    jobs: Annotated[int, typer.Option(help="Parallel fits (the results do not depend on it).")] = 2,
+) -> None:
+    """Train the pattern classifiers (grid search, ten cross-validations) and write their report."""
+    import time
+
+    from .learn.train import read_table, table_from_logs, train_models
+    from .report.compare import find_logs
+
+    t0 = time.perf_counter()
+    table = read_table(source[0]) if len(source) == 1 else None
+    if table is None:
+        if per not in ("window", "tick"):
+            raise ValueError(f"--per must be window or tick, not {per!r}")
+        paths = [p for spec in source for p in find_logs(spec)]
+        table = table_from_logs(paths, per, window_s, labels=labels, annotator=annotator)
+        err.print(f"feature table: {len(table)} rows from {len(paths)} logs", markup=False)
+    result = train_models(
+        table, _names(models), feature_set, grid, n_jobs=jobs, seed=seed, out=out, progress=err.print
+    )
+    s = result["summary"]
+    for fam in s["models"]:
+        f = s["families"][fam]
+        pc = " ".join(f"{k} {100 * v:.1f}" for k, v in f["per_class"].items() if v is not None)
+        print(f"{f['name']}: {100 * f['accuracy']:.1f} % ({pc}); best {f['best_label']}")
+    print(f"wrote {out}/table43.md, {len(result['files'])} files, in {time.perf_counter() - t0:.0f} s")
+
+
 Executor = Annotated[str, typer.Option(help="serial or dask (a LocalCluster, or --scheduler).")]
 
 
@@ -424,8 +490,12 @@ LogId = Annotated[str, typer.Option(help="The log id whose labels are meant.")]
 SampleRate = Annotated[float, typer.Option(help="Samples per second at which labels are compared.")]
 
 label_app = typer.Typer(
-    help="Label segments of logs: agreement, merging, CSV import and export.", no_args_is_help=True
+    help="Label segments of logs: suggestions, agreement, merging, import and export (CSV, Label Studio),"
+    " rerun views.",
+    no_args_is_help=True,
 )
+LabelFormat = Annotated[str, typer.Option("--format", help="csv or label-studio (Label Studio's JSON).")]
+AnnotatorOpt = Annotated[str, typer.Option(help="Whose labels (the annotator's name in the store).")]
 app.add_typer(label_app, name="label")
 
 
@@ -436,6 +506,15 @@ def _saved_labels(store, log: str, annotators: tuple[str, ...]) -> list:
         if d.version == 0:
             raise ValueError(f"{store.root}: no labels of {log} by {d.annotator}")
     return docs
+
+
+def _log_id(log, path: Path) -> str:
+    """The id a log's labels are stored under: its ``log_id``, else the file's name without suffix."""
+    return str(log.metadata.get("log_id") or path.stem)
+
+
+def _names(text: str | None) -> list[str]:
+    return [x.strip() for x in (text or "").split(",") if x.strip()]
 
 
 @label_app.command("agree")
@@ -509,13 +588,20 @@ def label_export(
     labels: LabelsDir,
     log: LogId,
     origin_ns: Annotated[int, typer.Option(help="Log time (ns) written as 0 s (the log's start).")] = 0,
+    fmt: LabelFormat = "csv",
 ) -> None:
-    """Write one annotator's segments as CSV (start_s, end_s, label, annotator, confidence, note)."""
+    """Write one annotator's segments as CSV (start_s, end_s, label, ...) or a Label Studio task."""
     from .labeling import LabelStore
     from .labeling.interchange import write_segments_csv
+    from .labeling.label_studio import write_label_studio
 
+    if fmt not in ("csv", "label-studio"):
+        raise ValueError(f"--format must be csv or label-studio, not {fmt!r}")
     (doc,) = _saved_labels(LabelStore(labels), log, (annotator,))
-    write_segments_csv(list(doc.segments), out, origin_ns)
+    if fmt == "csv":
+        write_segments_csv(list(doc.segments), out, origin_ns)
+    else:
+        write_label_studio(doc, out, origin_ns)
     err.print(f"wrote {len(doc.segments)} segments to {out}", markup=False)
 
 
@@ -523,19 +609,34 @@ def label_export(
 @friendly
 def label_import(
     annotator: Annotated[str, typer.Argument(help="Whose labels they become.")],
-    src: Annotated[Path, typer.Argument(help="A CSV of segments (start_s, end_s, label, ...).")],
+    src: Annotated[
+        Path, typer.Argument(help="A CSV (start_s, end_s, label, ...) or a Label Studio JSON file.")
+    ],
     labels: LabelsDir,
     log: LogId,
-    origin_ns: Annotated[int, typer.Option(help="Log time (ns) that 0 s in the file stands for.")] = 0,
+    origin_ns: Annotated[
+        int | None,
+        typer.Option(
+            help="Log time (ns) that 0 s in the file stands for (default 0; Label Studio: its own)."
+        ),
+    ] = None,
     label_set: Annotated[str | None, typer.Option(help="Check the labels against this label set.")] = None,
+    fmt: LabelFormat = "csv",
 ) -> None:
-    """Add a CSV of segments to the store as a new version of one annotator's labels."""
+    """Add a CSV or Label Studio file of segments to the store as a new version of one annotator's labels."""
     from dataclasses import replace
 
     from .labeling import LABEL_SETS, LabelStore, validate
     from .labeling.interchange import read_segments_csv
+    from .labeling.label_studio import read_label_studio
 
-    segs = [replace(s, annotator=annotator) for s in read_segments_csv(src, origin_ns)]
+    if fmt == "csv":
+        pairs = [(s, False) for s in read_segments_csv(src, origin_ns or 0)]
+    elif fmt == "label-studio":
+        pairs = read_label_studio(src, log, origin_ns)
+    else:
+        raise ValueError(f"--format must be csv or label-studio, not {fmt!r}")
+    segs = [replace(s, annotator=annotator) for s, _ in pairs]
     if label_set is not None and label_set not in LABEL_SETS:
         raise ValueError(f"unknown label set {label_set!r}; known: {', '.join(LABEL_SETS)}")
     problems = validate(segs, LABEL_SETS.get(label_set or ""))
@@ -545,10 +646,201 @@ def label_import(
         )
     store = LabelStore(labels)
     saved = store.save(
-        replace(store.load(log, annotator), segments=tuple(segs), label_set=label_set or ""),
+        replace(
+            store.load(log, annotator),
+            segments=tuple(segs),
+            suggested=tuple(f for _, f in pairs),
+            label_set=label_set or "",
+        ),
         note=f"import of {src.name}",
     )
     err.print(f"imported {len(segs)} segments as {annotator}, version {saved.version}", markup=False)
+
+
+@label_app.command("suggest")
+@friendly
+def label_suggest(
+    log: PathArg,
+    labels: LabelsDir,
+    annotator: AnnotatorOpt,
+    source: Annotated[str, typer.Option("--from", help="ground-truth, run or changepoints.")],
+    of: Annotated[
+        str, typer.Option(help="--from ground-truth: whose segments in the log ('*': everyone's).")
+    ] = "ground-truth",
+    run_dir: Annotated[Path | None, typer.Option("--run", help="--from run: a run directory.")] = None,
+    stream: Annotated[str, typer.Option(help="--from run: the stream of class indices.")] = "debug/pattern",
+    column: Annotated[str | None, typer.Option(help="--from run: its column (if it has several).")] = None,
+    classes: Annotated[
+        str | None,
+        typer.Option(help="--from run: class names by index, e.g. WH,CD,CP (default: the label set)."),
+    ] = None,
+    streams: Annotated[
+        str | None,
+        typer.Option(help="--from changepoints: streams or stream:column, comma-separated."),
+    ] = None,
+    method: Annotated[str, typer.Option(help="--from changepoints: pelt or binseg.")] = "pelt",
+    model: Annotated[
+        str, typer.Option(help="--from changepoints: ruptures cost (l2, l1, rbf, normal).")
+    ] = "l2",
+    rate: Annotated[float, typer.Option(help="--from changepoints: resampling rate (Hz).")] = 20.0,
+    penalty: Annotated[
+        float | None, typer.Option(help="--from changepoints: penalty (default 3 d ln n).")
+    ] = None,
+    n_bkps: Annotated[int | None, typer.Option(help="--from changepoints with binseg: this many.")] = None,
+    label: Annotated[
+        str | None,
+        typer.Option(help="--from changepoints: labels cycled over the segments (default: the label set's)."),
+    ] = None,
+    min_s: Annotated[
+        float | None,
+        typer.Option(help="Drop suggestions shorter than this (s); default 0, changepoints 0.5."),
+    ] = None,
+    label_set: Annotated[
+        str | None, typer.Option(help="The label set (default: the annotator's, else comanipulation).")
+    ] = None,
+) -> None:
+    """Pre-label a log from its ground truth, a run's predictions or change points; saved as suggestions."""
+    from .labeling import LABEL_SETS, LabelStore, validate
+    from .labeling import suggest as sg
+    from .readers import open_log
+
+    if source not in sg.SOURCES:
+        raise ValueError(f"--from must be one of {', '.join(sg.SOURCES)}, not {source!r}")
+    data = open_log(log)
+    store, log_id = LabelStore(labels), _log_id(data, log)
+    current = store.load(log_id, annotator)
+    set_name = label_set or current.label_set or "comanipulation"
+    if set_name not in LABEL_SETS:
+        raise ValueError(f"unknown label set {set_name!r}; known: {', '.join(LABEL_SETS)}")
+    names = LABEL_SETS[set_name].names
+    if source == "ground-truth":
+        segs = sg.from_log_segments(data, of)
+        segs = [s for s in segs if s.end_ns - s.start_ns >= (min_s or 0.0) * 1e9]
+    elif source == "run":
+        if run_dir is None:
+            raise ValueError("--from run needs --run DIR")
+        idx = sg.run_stream(run_dir, stream, log, log_id)
+        segs = sg.from_index_stream(idx, _names(classes) or names, column, min_s or 0.0, data.end_ns)
+    else:
+        segs = sg.from_changepoints(
+            data,
+            _names(streams),
+            _names(label) or names,
+            method=method,
+            model=model,
+            rate_hz=rate,
+            penalty=penalty,
+            n_bkps=n_bkps,
+            min_s=0.5 if min_s is None else min_s,
+        )
+    problems = validate(segs, LABEL_SETS[set_name])
+    if problems:
+        raise ValueError(f"suggestions from {source}: {problems[0]}")
+    doc = sg.add_suggestions(current, segs, set_name)
+    saved = store.save(doc, note=f"suggest from {source}")
+    err.print(
+        f"saved {sum(sg.flags(saved))} suggestions for {annotator} of {log_id}, version {saved.version}; "
+        "accept them with `replay label accept`",
+        markup=False,
+    )
+
+
+@label_app.command("accept")
+@friendly
+def label_accept(
+    log: Annotated[str, typer.Argument(help="A log file (its log_id is used) or a log id.")],
+    labels: LabelsDir,
+    annotator: AnnotatorOpt,
+    all_: Annotated[bool, typer.Option("--all", help="Accept every suggestion.")] = False,
+    index: Annotated[
+        list[int] | None, typer.Option(help="Accept the segment with this index (repeatable).")
+    ] = None,
+) -> None:
+    """Accept suggestions: their flag is cleared, saved as a new version."""
+    from .labeling import LabelStore
+    from .labeling.suggest import accept, flags
+
+    if all_ == bool(index):
+        raise ValueError("give --all or --index (not both)")
+    log_id = log
+    if Path(log).exists():
+        from .readers import open_log
+
+        log_id = _log_id(open_log(Path(log)), Path(log))
+    store = LabelStore(labels)
+    (doc,) = _saved_labels(store, log_id, (annotator,))
+    before = sum(flags(doc))
+    if not before:
+        raise ValueError(f"labels of {log_id} by {annotator}: no suggestions to accept")
+    new = accept(doc, None if all_ else index)
+    saved = store.save(new, note="accept " + ("all" if all_ else ", ".join(map(str, index or []))))
+    err.print(
+        f"accepted {before - sum(flags(saved))} suggestions of {annotator}, version {saved.version}",
+        markup=False,
+    )
+
+
+@label_app.command("view")
+@friendly
+def label_view(
+    log: PathArg,
+    labels: LabelsDir,
+    out: Annotated[Path, typer.Option(help="The .rrd file to write.")],
+    annotators: Annotated[
+        str | None, typer.Option(help="Comma-separated annotators (default: all in the store).")
+    ] = None,
+    pair: Annotated[
+        str | None, typer.Option(help="A,B: whose disagreement to show (default: the first two).")
+    ] = None,
+    rate: SampleRate = 100.0,
+) -> None:
+    """A rerun recording of the log with each annotator's labels and where two of them disagree."""
+    from .labeling import LabelStore
+    from .labeling.views import labels_to_rrd
+    from .readers import open_log
+
+    data = open_log(log)
+    store, log_id = LabelStore(labels), _log_id(data, log)
+    docs = _saved_labels(store, log_id, tuple(_names(annotators) or store.annotators(log_id)))
+    two = _names(pair)
+    if pair is not None and len(two) != 2:
+        raise ValueError(f"--pair takes two annotators, A,B, not {pair!r}")
+    labels_to_rrd(data, docs, out, (two[0], two[1]) if two else None, rate)
+    err.print(
+        f"wrote {out}: labels of {log_id} by {', '.join(d.annotator for d in docs) or 'nobody'}", markup=False
+    )
+
+
+@label_app.command("serve")
+@friendly
+def label_serve(
+    logs: Annotated[list[Path], typer.Argument(help="The logs to label (the page names them by position).")],
+    labels: LabelsDir,
+    annotator: Annotated[str, typer.Option(help="Whose labels the page edits (the name in the store).")],
+    host: Annotated[
+        str, typer.Option(help="Address to listen on; any but loopback needs the printed token.")
+    ] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port to listen on (0: any free port).")] = 8765,
+    label_set: Annotated[
+        str, typer.Option(help="Label set for logs whose metadata 'scenario' names none.")
+    ] = "comanipulation",
+    stream: Annotated[
+        list[str] | None, typer.Option("--stream", help="Another plot: NAME or NAME:col,col (repeatable).")
+    ] = None,
+) -> None:
+    """The labelling web page: plots, a top view, segments by keyboard; Ctrl-C stops it."""
+    from .labeling.logview import parse_stream_option
+    from .labeling.server import make_server
+
+    panels = [parse_stream_option(s) for s in stream or []]
+    srv = make_server(list(logs), labels, annotator, host, port, label_set, panels)
+    print(f"labelling {len(logs)} log(s) as {annotator}: open {srv.url}", flush=True)
+    try:
+        srv.serve_forever()
+    except KeyboardInterrupt:
+        err.print("stopped", markup=False)
+    finally:
+        srv.server_close()
 
 
 def entry() -> None:  # pragma: no cover - console script shim

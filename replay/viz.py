@@ -34,7 +34,7 @@ With a ``Run`` (its ``outputs`` log), in addition:
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -215,8 +215,12 @@ def log_to_rrd(
     run: Run | None = None,
     recording_id: str | None = None,
     robot: str | None = None,
+    extra: Callable[[rr.RecordingStream], None] | None = None,
 ) -> Path:
     """Write ``log`` (and ``run``'s outputs) as a rerun recording at ``path``; returns the path.
+
+    ``extra`` is called with the open recording after the labels, to add more entities
+    (``replay.labeling.views`` adds suggestions and disagreements there).
 
     The recording id defaults to the log's ``log_id`` (with the run's pipeline and seed), so
     the same log gives the same recording; the file's own chunk and row ids still differ.
@@ -256,6 +260,8 @@ def log_to_rrd(
         _send_series(rec, f"plots/{name}", s)
     _send_events(rec, "events", log.events)
     _send_labels(rec, log.segments)
+    if extra is not None:
+        extra(rec)
     if run is not None:
         _send_run(rec, run, anchors)
     rec.flush()

@@ -21,6 +21,7 @@ from . import mapping as m
 from .columnar import PayloadError, Ragged, StringColumn, decode_columns
 from .errors import Damaged
 from .generic import flatten_messages
+from .label_channel import LABEL_TOPIC, LabelCollector
 from .mapping_spec import MappingSpec, StreamRule
 from .raw import Connection, RawBatch, RawLog
 
@@ -65,6 +66,7 @@ class Assembler:
         self.topics: dict[str, TopicInfo] = {}
         self.events: list[Event] = []
         self.meta_payloads: list[dict] = []
+        self.labels = LabelCollector()  # the /hrc_replay/labels channel (see label_channel)
         self.warnings: list[str] = []  # the reader's own (raw.warnings) come first in the result
         self._warned: set[str] = set()
 
@@ -82,6 +84,9 @@ class Assembler:
             return
         if conn.topic == META_TOPIC:
             self._add_meta(conn, batch)
+            return
+        if conn.topic == LABEL_TOPIC:
+            self.labels.add(batch)
             return
         rule = self.spec.rule_for_topic(conn.topic)
         cols = self._decode(conn, batch, rule)
@@ -280,6 +285,7 @@ class Assembler:
             described.update(payload.get("streams", {}))
             events += [Event.from_json(e) for e in payload.get("events", [])]
             segments += [Segment.from_json(s) for s in payload.get("segments", [])]
+        segments += self.labels.segments()
         streams = []
         for name in sorted(self.accs):
             acc = self.accs.pop(name)
@@ -313,7 +319,7 @@ class Assembler:
                     )
                 )
         # the container reader may have added warnings (salvage) while the batches were read
-        warnings = list(dict.fromkeys(list(self.raw.warnings) + self.warnings))
+        warnings = list(dict.fromkeys(list(self.raw.warnings) + self.warnings + self.labels.warnings))
         if not self.meta_payloads:
             # a foreign file: say where the log came from. Our own files carry their metadata,
             # the original source included, so that read(write(log)) == log.

@@ -10,6 +10,7 @@ an existing one.
 from __future__ import annotations
 
 import heapq
+import json
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -82,6 +83,18 @@ class McapWriter:
         add = self._w.add_message
         for ts, i, payload in _in_time_order(topics):
             add(channels[i], log_time=ts, data=payload, publish_time=ts)
+
+    def write_json(
+        self, topic: str, schema_name: str, schema: dict, messages: Iterable[tuple[int, dict]]
+    ) -> None:
+        """Messages of a JSON channel (``json`` encoding, ``jsonschema`` schema) at their log times (ns)."""
+        if topic not in self._channels:
+            text = json.dumps(schema, sort_keys=True).encode()
+            sid = self._w.register_schema(schema_name, "jsonschema", text)
+            self._channels[topic] = self._w.register_channel(topic, "json", sid)
+        for t, msg in messages:
+            data = json.dumps(msg, sort_keys=True).encode()
+            self._w.add_message(self._channels[topic], log_time=t, data=data, publish_time=t)
 
     def close(self) -> None:
         whole = self._header.replace(streams={k: s.between(0, 0) for k, s in self._streams.items()})
