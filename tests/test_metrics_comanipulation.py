@@ -107,3 +107,5 @@ def test_pattern_metrics():
     assert m("pattern_cd_cp_confusion", make_run(truth, confused)) == pytest.approx(60 / 300)
     assert m("pattern_cd_cp_confusion", run) == 0.0
     assert np.isnan(m("pattern_accuracy", make_run()))
+    none = make_run(truth, np.full(len(T), -1), np.full(len(T), -1))  # a mode without a classifier
+    assert np.isnan(m("pattern_accuracy", none)) and np.isnan(m("detection_latency", none))

@@ -162,10 +162,14 @@ def parking_error(run: Run) -> float:
 
 
 def _patterns(run: Run, stream: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """(ticks ns, predicted index, true index) on the run's ticks that have a truth."""
+    """(ticks ns, predicted index, true index) on the run's ticks that have a truth; None when
+    the pipeline predicts no pattern at all (index -1 throughout: a mode without a classifier).
+    Ticks where a classifying pipeline has no prediction yet count as wrong."""
     truth = run.world.streams.get("truth/pattern")
     pred = run.outputs.streams.get(stream)
     if truth is None or pred is None or not len(truth) or not len(pred):
+        return None
+    if not (pred.values[:, 0] >= 0).any():
         return None
     held = held_at(truth, pred.t_ns)[:, 0]
     ok = np.isfinite(held) & (held >= 0)
