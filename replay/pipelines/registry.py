@@ -40,6 +40,7 @@ def register(name: str, inputs: tuple[str, ...], summary: str):
 
 def _load_builtin() -> None:
     from . import baselines  # noqa: F401 - registers on import
+    from . import comanipulation  # noqa: F401 - registers on import
 
 
 def pipelines() -> dict[str, Entry]:

@@ -24,9 +24,17 @@ class Scenario:
 
 
 def scenarios() -> dict[str, Scenario]:
-    from . import reaching
+    from . import comanipulation, reaching
 
     return {
+        "comanipulation": Scenario(
+            "comanipulation",
+            "a human and a UR5 carry a box between parking locations (WH/CD/CP; issue #5)",
+            comanipulation.synthesize,
+            comanipulation.closed_loop_setup,
+            rate_hz=comanipulation.CONTROL_HZ,
+            max_s=comanipulation.MAX_S,
+        ),
         "reaching": Scenario(
             "reaching",
             "a hand reaching for one of three objects on a table (minimum jerk)",
