@@ -274,14 +274,20 @@ def run(
     seed: Annotated[int, typer.Option(help="Seed of the run's random generator.")] = 0,
     rate: Annotated[float, typer.Option(help="Tick rate of the virtual clock (Hz).")] = 100.0,
     mapping: MappingOpt = None,
+    param: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--param", "-P", help="A pipeline parameter as NAME=VALUE (repeatable), e.g. model=rf.skops."
+        ),
+    ] = None,
 ) -> None:
     """Replay a log through a pipeline (open loop) and save the run with its manifest."""
     from .engine import run_open_loop
-    from .pipelines import make_pipeline
+    from .pipelines import make_pipeline, parse_params
     from .readers import open_log
     from .run import save_run
 
-    pipe = make_pipeline(pipeline)
+    pipe = make_pipeline(pipeline, **parse_params(param or []))
     data = open_log(log, mapping=mapping)
     result = run_open_loop(data, pipe, rate_hz=rate, seed=seed)
     manifest = save_run(result, out, inputs=[log] + ([mapping] if mapping else []))
@@ -394,7 +400,7 @@ def train(
         if per not in ("window", "tick"):
             raise ValueError(f"--per must be window or tick, not {per!r}")
         paths = [p for spec in source for p in find_logs(spec)]
-        table = table_from_logs(paths, per, window_s, labels=labels, annotator=annotator)
+        table = table_from_logs(paths, per, window_s, labels=labels, annotator=annotator, n_jobs=jobs)
         err.print(f"feature table: {len(table)} rows from {len(paths)} logs", markup=False)
     result = train_models(
         table, _names(models), feature_set, grid, n_jobs=jobs, seed=seed, out=out, progress=err.print

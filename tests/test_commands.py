@@ -94,3 +94,20 @@ def test_demo_writes_tables_report_and_recordings(tmp_path):
     assert len(list((tmp_path / "rrd").glob("*.rrd"))) == 2
     manifests = list((tmp_path / "runs").rglob("manifest.json"))
     assert len(manifests) == len(table)
+
+
+def test_run_passes_pipeline_parameters(tmp_path):
+    from replay.readers.writers import write_log
+    from replay.scenarios.comanipulation import synthesize
+
+    write_log(synthesize(1, 1, seed=0), tmp_path / "trial.mcap", "mcap")
+    args = ["run", str(tmp_path / "trial.mcap"), "-p", "comanip-rb", "--rate", "125", "--out"]
+    res = runner.invoke(app, [*args, str(tmp_path / "run"), "-P", "vote=5", "-P", "b_cp=240.5"])
+    assert res.exit_code == 0, res.output
+    params = json.loads((tmp_path / "run" / "manifest.json").read_text())["config"]["params"]
+    assert params["vote"] == 5 and params["b_cp"] == 240.5
+    res = runner.invoke(app, [*args, str(tmp_path / "bad"), "-P", "vote"])
+    assert res.exit_code == 2 and "pipeline parameter 'vote' is not NAME=VALUE" in res.output
+    res = runner.invoke(app, [*args, str(tmp_path / "bad"), "-P", "nope=1"])
+    assert res.exit_code == 2 and "has no parameter 'nope'" in res.output
+    assert not (tmp_path / "bad").exists()

@@ -1,7 +1,7 @@
 """Intent models and controllers behind two small protocols, composed into named pipelines."""
 
 from .base import Command, Context, Controller, Intent, IntentModel, Observation, Pipeline
-from .registry import make_pipeline, pipelines, register
+from .registry import make_pipeline, parse_params, pipelines, register
 
 __all__ = [
     "Command",
@@ -12,6 +12,7 @@ __all__ = [
     "Observation",
     "Pipeline",
     "make_pipeline",
+    "parse_params",
     "pipelines",
     "register",
 ]

@@ -39,8 +39,7 @@ def register(name: str, inputs: tuple[str, ...], summary: str):
 
 
 def _load_builtin() -> None:
-    from . import baselines  # noqa: F401 - registers on import
-    from . import comanipulation  # noqa: F401 - registers on import
+    from . import baselines, comanipulation  # noqa: F401 - they register on import
 
 
 def pipelines() -> dict[str, Entry]:
@@ -60,3 +59,22 @@ def make_pipeline(name: str, **params: Any) -> Pipeline:
             f"pipeline {name!r} has no parameter {bad[0]!r}; it has: {', '.join(entry.params())}"
         )
     return entry.factory(**params)
+
+
+def parse_params(items: list[str]) -> dict[str, Any]:
+    """``["model=rf.skops", "vote=5"]`` as ``{"model": "rf.skops", "vote": 5}``: values that read
+    as an int or a float become one, the rest stay text; a malformed item is an error naming it."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, eq, text = item.partition("=")
+        if not eq or not name.strip():
+            raise ValueError(f"pipeline parameter {item!r} is not NAME=VALUE")
+        value: Any = text.strip()
+        for kind in (int, float):
+            try:
+                value = kind(text)
+                break
+            except ValueError:
+                pass
+        out[name.strip()] = value
+    return out

@@ -50,22 +50,13 @@ def parse_condition(condition: str) -> tuple[str, str, dict[str, Any]]:
     if c.startswith("test:"):
         c = c[len("test:") :]
     name, _, rest = c.partition(":")
-    params: dict[str, Any] = {}
-    for item in filter(None, rest.split(",")):
-        key, eq, value = item.partition("=")
-        if not eq:
-            raise ValueError(f"condition {condition!r}: parameter {item!r} is not key=value")
-        params[key.strip()] = _value(value.strip())
+    from ..pipelines.registry import parse_params
+
+    try:
+        params = parse_params([item for item in rest.split(",") if item])
+    except ValueError as exc:
+        raise ValueError(f"condition {condition!r}: {exc}") from None
     return "testing", name.strip(), params
-
-
-def _value(text: str) -> Any:
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
 
 
 def _setup(phase: str, scenario: Scenario, participant: int, seed: int):
