@@ -210,6 +210,7 @@ def run_benchmarks(
     sweep_jobs: int = 40,
     sweep_repeats: int = 3,
     sweep_rate_hz: float = 2000.0,
+    comanipulation: bool = True,
 ) -> dict[str, Any]:
     """Every benchmark section, as the JSON ``replay bench --json`` prints."""
     from . import __version__
@@ -233,6 +234,12 @@ def run_benchmarks(
             result["sweep"] = bench_sweep(
                 sweep_jobs, 2, work / "sweep", repeats=sweep_repeats, rate_hz=sweep_rate_hz
             )
+        if comanipulation:
+            from .bench_comanipulation import comanipulation_benchmark
+
+            if progress:
+                print("co-manipulation benchmark", file=sys.stderr)
+            result["comanipulation"] = comanipulation_benchmark(work / "comanip", progress=progress)
         if memory_hours > 0:
             if progress:
                 print("memory benchmark", file=sys.stderr)
@@ -267,6 +274,10 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             f"  with its own cluster started and closed: {s['cold_s']} s, x{s['cold_speedup']}",
             f"  warm process pool: x{s['pool_speedup']}; identical files: {s['identical']}",
         ]
+    if "comanipulation" in result:
+        from .bench_comanipulation import summary_lines as comanip_lines
+
+        lines += comanip_lines(result["comanipulation"])
     if "memory" in result:
         m = result["memory"]
         lines += [

@@ -170,8 +170,12 @@ def bench(
         int, typer.Option(help="Jobs of the serial-against-Dask sweep benchmark; 0 skips it.")
     ] = 40,
     sweep_repeats: Annotated[int, typer.Option(help="Runs of each sweep; the median is reported.")] = 3,
+    comanipulation: Annotated[
+        bool, typer.Option(help="Run the co-manipulation section (open and closed loop against real time).")
+    ] = True,
 ) -> None:
-    """Benchmarks: reader and engine speed, sweep speed-up on Dask, peak memory on a long log."""
+    """Benchmarks: reader and engine speed, sweep speed-up on Dask, co-manipulation speed against real
+    time, peak memory on a long log."""
     from .bench import run_benchmarks
 
     result = run_benchmarks(
@@ -181,6 +185,7 @@ def bench(
         progress=not json_out,
         sweep_jobs=sweep_jobs,
         sweep_repeats=sweep_repeats,
+        comanipulation=comanipulation,
     )
     text = json.dumps(result, indent=2, sort_keys=True)
     if out:

@@ -16,6 +16,9 @@ Entity layout of ``log_to_rrd``:
   ``replay.kinematics`` imports; the robot base is taken as the world origin.
 - ``plots/<stream>/<column>``: ``Scalars`` for every column of every non-pose stream.
 - ``events``: ``TextLog``, one row per event: ``"<kind> <data as JSON>"``.
+- co-manipulation logs (``scenario_description.box``): ``world/object/pose/box``, the carried box;
+  ``patterns/true``: ``TextLog`` of ``truth/pattern``'s changes (WH, CD, CP). The human's force is
+  blue, the robot's red.
 - ``labels/<annotator or 'labels'>``: ``TextLog`` ``"<label> start"`` / ``"<label> end"`` at segment bounds;
   ``labels/<annotator>/active``: ``Scalars``, index of the active label in sorted label names
   (-1 for none), as a step.
@@ -29,6 +32,8 @@ With a ``Run`` (its ``outputs`` log), in addition:
 - ``run/debug/<name>``: ``Tensor`` per tick, for debug streams wider than ``MAX_SERIES_COLUMNS``.
 - ``run/plots/<stream>/<column>``: ``Scalars`` for every other output column.
 - ``run/events``: ``TextLog`` of the run's events (intent and target changes).
+- co-manipulation runs: ``world/run/goal``, the robot's goal (``command/target``) as a red
+  wireframe box of the box's size; ``patterns/predicted``: ``TextLog`` of ``debug/pattern``'s changes.
 """
 
 from __future__ import annotations
@@ -61,7 +66,9 @@ WRENCH_ORIGINS = {
     "human/wrench": ("hand/pose", "object/pose"),
     "robot/wrench": ("robot/ee_pose", "object/pose"),
 }
-COLORS = {"human/wrench": (230, 120, 30), "robot/wrench": (40, 120, 230)}
+#: the studies' colours: the human's force blue, the robot's red
+COLORS = {"human/wrench": (31, 119, 180), "robot/wrench": (214, 39, 40)}
+PATTERN_NAMES = ("WH", "CD", "CP")
 
 
 def _index(t_ns: np.ndarray) -> list[rr.TimeColumn]:
@@ -209,6 +216,48 @@ def _send_run(rec: rr.RecordingStream, run: Run, anchors: dict[str, Stream]) -> 
     _send_events(rec, "run/events", run.outputs.events)
 
 
+def _box(log: Log) -> dict | None:
+    """The carried box of a co-manipulation log (``scenario_description.box``), or None."""
+    box = dict(log.metadata.get("scenario_description", {}) or {}).get("box")
+    return box if isinstance(box, dict) and "size_m" in box and "object/pose" in log else None
+
+
+def _pattern_changes(rec: rr.RecordingStream, path: str, s: Stream) -> None:
+    """A ``TextLog`` row wherever an index stream of interaction patterns changes (WH, CD, CP)."""
+    idx = np.nan_to_num(s.values[:, 0], nan=-1.0)
+    at = np.flatnonzero(np.diff(idx, prepend=-2.0) != 0)
+    names = [PATTERN_NAMES[int(idx[i])] if 0 <= idx[i] < len(PATTERN_NAMES) else "-" for i in at]
+    _send_text(rec, path, s.t_ns[at].tolist(), names)
+
+
+def _send_comanipulation(rec: rr.RecordingStream, log: Log, run: Run | None) -> None:
+    """The carried box at ``object/pose``, the robot's goal as a red wireframe box of the same size,
+    and the true and predicted interaction patterns as text timelines (``patterns/...``)."""
+    box = _box(log)
+    if box is None:
+        return
+    half = [v / 2 for v in box["size_m"]]
+    rec.log("world/object/pose/box", rr.Boxes3D(half_sizes=[half], colors=[(190, 170, 140)]), static=True)
+    if "truth/pattern" in log:
+        _pattern_changes(rec, "patterns/true", log["truth/pattern"])
+    if run is None:
+        return
+    if "debug/pattern" in run.outputs:
+        _pattern_changes(rec, "patterns/predicted", run.outputs["debug/pattern"])
+    target = run.outputs.streams.get("command/target")
+    if target is not None:
+        ok = np.isfinite(target.values[:, :3]).all(axis=1)
+        goals = rr.Boxes3D.columns(centers=target.values[ok, :3], half_sizes=[half] * int(ok.sum()))
+        rec.send_columns(
+            "world/run/goal", _index(target.t_ns), goals.partition(ok.astype(np.int32)), strict=True
+        )
+        rec.log(
+            "world/run/goal",
+            rr.Boxes3D.from_fields(colors=[COLORS["robot/wrench"]], fill_mode="MajorWireframe"),
+            static=True,
+        )
+
+
 def log_to_rrd(
     log: Log,
     path: str | Path,
@@ -264,6 +313,7 @@ def log_to_rrd(
         extra(rec)
     if run is not None:
         _send_run(rec, run, anchors)
+    _send_comanipulation(rec, log, run)
     rec.flush()
     rec.disconnect()  # closes the file
     return path

@@ -253,3 +253,29 @@ def test_robot_model_moves(tmp_path: Path) -> None:
     # without a robot named, no FK
     plain = read(log_to_rrd(log.replace(metadata={"log_id": "arm"}), tmp_path / "plain.rrd"))
     assert "/world/robot/ee" not in plain
+
+
+def test_comanipulation_run_shows_box_goal_colours_and_patterns(tmp_path: Path) -> None:
+    from replay.engine import run_open_loop
+    from replay.pipelines import make_pipeline
+    from replay.scenarios.comanipulation import synthesize
+
+    log = synthesize(1, 9, seed=0)  # Tr-S9: a conflict, so the patterns change
+    run = run_open_loop(log, make_pipeline("comanip-rb"), rate_hz=125.0)
+    path = run_to_rrd(Run(run.config, run.outputs, log), tmp_path / "c.rrd")
+    data, fixed = read(path), static(path)
+    np.testing.assert_allclose(
+        fixed["/world/object/pose/box"]["Boxes3D:half_sizes"][0][0], [0.15, 0.125, 0.05]
+    )
+    assert fixed["/world/human/wrench"]["Arrows3D:colors"] and fixed["/world/robot/wrench"]["Arrows3D:colors"]
+    human, robot = (fixed[f"/world/{n}/wrench"]["Arrows3D:colors"][0][0] for n in ("human", "robot"))
+    assert human != robot  # blue and red, as packed RGBA
+    truth = [row[0] for row in data["/patterns/true"]["TextLog:text"].to_pylist()]
+    segs = [s.label for s in sorted(log.segments, key=lambda s: s.start_ns)]
+    assert truth[0] == "-" and [t for t in truth if t != "-"] == segs  # one row per change
+    predicted = data["/patterns/predicted"]["TextLog:text"].to_pylist()
+    assert {row[0] for row in predicted} <= {"WH", "CD", "CP", "-"} and len(predicted) >= 1
+    goal = data["/world/run/goal"]
+    target = run.outputs["command/target"].values
+    centers = [row for row in goal["Boxes3D:centers"].to_pylist() if row]
+    np.testing.assert_allclose(centers[0][0], target[np.isfinite(target).all(axis=1)][0], rtol=1e-6)
