@@ -11,60 +11,27 @@
    (world.observe, human.act, pipeline.step, world.step; the rest is the engine's recording).
 
 Without ``--model`` a Random Forest of the study's larger size (50 trees, depth 10) is trained
-on 4 participants' training trials first. Every figure is the best of ``--repeats`` runs (the
-machines are shared; the best is the least disturbed).
+on 2 participants' training trials first (``replay.bench_comanipulation.train_model``). Every
+figure is the best of ``--repeats`` runs (the machines are shared; the best is the least
+disturbed).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from replay.bench_comanipulation import long_log, train_model
 from replay.engine import run_closed_loop, run_open_loop
-from replay.log import Log, concat_streams
 from replay.pipelines import make_pipeline
 from replay.pipelines.base import Context
-from replay.scenarios.comanipulation import closed_loop_setup, synthesize
+from replay.scenarios.comanipulation import closed_loop_setup
 
 MODES = ("comanip-ml", "comanip-rb", "comanip-unyielding", "comanip-passive")
-
-
-def train_model(path: Path) -> str:
-    import pandas as pd
-    from sklearn.ensemble import RandomForestClassifier
-
-    from replay.features import FEATURE_NAMES, feature_table
-    from replay.learn.model_io import save_model
-
-    table = pd.concat(
-        [feature_table(synthesize(p, t, seed=0), per="window") for p in range(1, 5) for t in range(1, 17)]
-    )
-    table = table[table.label != ""]
-    rf = RandomForestClassifier(n_estimators=50, max_depth=10, random_state=0)
-    rf.fit(table[list(FEATURE_NAMES)].to_numpy(), table.label.map({"WH": 0, "CD": 1, "CP": 2}).to_numpy())
-    return str(save_model(path, rf, FEATURE_NAMES))
-
-
-def long_log(seconds: float = 60.0) -> Log:
-    """Testing trials end to end (each shifted to start where the previous ended), cut at ``seconds``."""
-    parts, t0 = [], None
-    names = ("human/wrench", "robot/wrench", "object/pose", "object/twist", "truth/pattern")
-    trial, offset = 1, 0
-    while offset < seconds * 1e9:
-        log = synthesize(1 + trial // 5, 1 + trial % 5, seed=0, condition="test:comanip-unyielding")
-        t0 = log.start_ns if t0 is None else t0
-        shift = offset - (log.start_ns - t0)
-        parts.append({n: dataclasses.replace(log[n], t_ns=log[n].t_ns + shift) for n in names})
-        offset += log.end_ns - log.start_ns + 8_000_000
-        trial += 1
-        meta = log.metadata
-    streams = [concat_streams([p[n] for p in parts]).between(t0, t0 + int(seconds * 1e9)) for n in names]
-    return Log.from_streams(streams, metadata={**meta, "log_id": "comanip-60s"})
 
 
 def best(fn, repeats: int) -> float:
@@ -153,7 +120,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        model = args.model or train_model(Path(tmp) / "rf.skops")
+        model = args.model or train_model(Path(tmp))["comanip-ml"]["model"]
         open_loop(model, args.repeats)
         closed_loop(model, args.participants, args.repeats)
 
