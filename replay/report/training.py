@@ -46,7 +46,9 @@ def train_comanipulation(
             "participants": participants,
             "trials": trials,
             "windows": len(table),
-            "labels": {str(k): int(v) for k, v in table["label"].value_counts().sort_index().items()},
+            # windows outside every ground-truth segment (before the human has a target) are unlabelled
+            "labels": {str(k): int(v) for k, v in table["label"].value_counts().sort_index().items() if k},
+            "unlabelled_windows": int((table["label"] == "").sum()),
             "cv_accuracy": best,
         }
     }
