@@ -44,7 +44,11 @@ def test_synth_writes_one_log_per_trial_deterministically(tmp_path):
 
 def test_synth_rejects_unknown_scenario(tmp_path):
     res = runner.invoke(app, ["synth", "juggling", "--out", str(tmp_path)])
-    assert res.exit_code == 2 and "unknown scenario 'juggling'; known: comanipulation, reaching" in res.output
+    from replay.scenarios import scenarios
+
+    known = ", ".join(scenarios())  # the message lists every registered scenario, sorted
+    assert res.exit_code == 2 and f"unknown scenario 'juggling'; known: {known}" in res.output
+    assert known == ", ".join(sorted(scenarios())) and "reaching" in known
 
 
 def test_pipelines_lists_inputs_and_parameters():
