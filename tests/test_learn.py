@@ -186,7 +186,10 @@ def test_compiled_forest_equals_sklearn():
     got = np.array([cf.predict_one(x) for x in X])
     assert len(X) >= 1000 and np.array_equal(got, rf.predict(X))
     p = np.array([cf.predict_proba_one(x) for x in X[:50]])
-    assert np.allclose(p, rf.predict_proba(X[:50]), rtol=0, atol=1e-12)
+    assert np.array_equal(p, rf.predict_proba(X[:50]))  # the generated code adds as sklearn does
+    walk = CompiledForest(rf)
+    walk._code = False  # the array walk, used for trees too deep to nest as code
+    assert np.array_equal([walk.predict_proba_one(x) for x in X[:200]], rf.predict_proba(X[:200]))
 
 
 def test_save_load_round_trip(tmp_path):
