@@ -211,6 +211,8 @@ def run_benchmarks(
     sweep_repeats: int = 3,
     sweep_rate_hz: float = 2000.0,
     comanipulation: bool = True,
+    assembly: bool = True,
+    pick_and_place: bool = True,
 ) -> dict[str, Any]:
     """Every benchmark section, as the JSON ``replay bench --json`` prints."""
     from . import __version__
@@ -240,6 +242,18 @@ def run_benchmarks(
             if progress:
                 print("co-manipulation benchmark", file=sys.stderr)
             result["comanipulation"] = comanipulation_benchmark(work / "comanip", progress=progress)
+        if assembly:
+            from .bench_assembly import assembly_benchmark
+
+            if progress:
+                print("assembly benchmark", file=sys.stderr)
+            result["assembly"] = assembly_benchmark(work / "assembly", progress=progress)
+        if pick_and_place:
+            from .bench_pick_and_place import pick_and_place_benchmark
+
+            if progress:
+                print("pick-and-place DNF benchmark", file=sys.stderr)
+            result["pick_and_place"] = pick_and_place_benchmark(progress=progress)
         if memory_hours > 0:
             if progress:
                 print("memory benchmark", file=sys.stderr)
@@ -278,6 +292,14 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         from .bench_comanipulation import summary_lines as comanip_lines
 
         lines += comanip_lines(result["comanipulation"])
+    if "assembly" in result:
+        from .bench_assembly import summary_lines as assembly_lines
+
+        lines += assembly_lines(result["assembly"])
+    if "pick_and_place" in result:
+        from .bench_pick_and_place import summary_lines as pick_lines
+
+        lines += pick_lines(result["pick_and_place"])
     if "memory" in result:
         m = result["memory"]
         lines += [

@@ -91,7 +91,7 @@ def comanipulation_benchmark(
         run_open_loop(log, pipe, 125.0)
         rates.append(span / (time.perf_counter() - t0))
     paths = []
-    for trial_log in synthesize_logs("comanipulation", participants, 10, condition="test:comanip-passive"):
+    for trial_log in synthesize_logs("comanipulation", participants, 10, condition="plan"):
         paths.append(work / "logs" / f"{trial_log.metadata['log_id']}.mcap")
         write_log(trial_log, paths[-1], "mcap")
     jobs = plan([str(p) for p in paths], MODES, [0], 125.0, mode="closed", params=params)

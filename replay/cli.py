@@ -173,6 +173,12 @@ def bench(
     comanipulation: Annotated[
         bool, typer.Option(help="Run the co-manipulation section (open and closed loop against real time).")
     ] = True,
+    assembly: Annotated[
+        bool, typer.Option(help="Run the assembly section (the whole assembly preset against real time).")
+    ] = True,
+    pick_and_place: Annotated[
+        bool, typer.Option(help="Run the pick-and-place section (the four DNF fields against real time).")
+    ] = True,
 ) -> None:
     """Benchmarks: reader and engine speed, sweep speed-up on Dask, co-manipulation speed against real
     time, peak memory on a long log."""
@@ -186,6 +192,8 @@ def bench(
         sweep_jobs=sweep_jobs,
         sweep_repeats=sweep_repeats,
         comanipulation=comanipulation,
+        assembly=assembly,
+        pick_and_place=pick_and_place,
     )
     text = json.dumps(result, indent=2, sort_keys=True)
     if out:

@@ -32,6 +32,10 @@ With a ``Run`` (its ``outputs`` log), in addition:
 - ``run/debug/<name>``: ``Tensor`` per tick, for debug streams wider than ``MAX_SERIES_COLUMNS``.
 - ``run/plots/<stream>/<column>``: ``Scalars`` for every other output column.
 - ``run/events``: ``TextLog`` of the run's events (intent and target changes).
+- pick-and-place runs: the four DNF fields ``fields/<name>/u`` over time with their threshold,
+  the container, the collision spheres, targets and collisions (``replay.viz_pick_and_place``).
+- assembly logs and runs: workpieces coloured by constraint state, the belief as bars, the robot's
+  goal (``replay.viz_assembly``).
 - co-manipulation runs: ``world/run/goal``, the robot's goal (``command/target``) as a red
   wireframe box of the box's size; ``patterns/predicted``: ``TextLog`` of ``debug/pattern``'s changes.
 """
@@ -314,6 +318,12 @@ def log_to_rrd(
     if run is not None:
         _send_run(rec, run, anchors)
     _send_comanipulation(rec, log, run)
+    from .viz_pick_and_place import send_pick_and_place
+
+    send_pick_and_place(rec, log, run)  # the DNF fields, container, spheres, collisions (issue #6)
+    from .viz_assembly import send_assembly
+
+    send_assembly(rec, log, run)  # workpieces by constraint state, belief bars, robot goal (issue #7)
     rec.flush()
     rec.disconnect()  # closes the file
     return path
@@ -337,6 +347,12 @@ def blueprint_for(log: Log, run: Run | None = None) -> rrb.Blueprint:
         plots.append(rrb.TimeSeriesView(origin="/labels", name="labels"))
     if run is not None:
         plots.append(rrb.TimeSeriesView(origin="/run/intent", name="intent"))
+    from .viz_pick_and_place import views as pick_and_place_views
+
+    plots += pick_and_place_views(log, run)
+    from .viz_assembly import views as assembly_views
+
+    plots += assembly_views(log, run)
     text = rrb.TextLogView(
         origin="/", contents=["/events", "/labels/**", "/run/events"], name="events & labels"
     )

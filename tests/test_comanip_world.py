@@ -366,3 +366,24 @@ def test_closed_loop_setup_resimulates_a_logs_trial():
     truth = run.world["truth/pattern"]
     assert merged(truth_segments(truth.t_ns, truth.values[:, 0])) == ["WH", "CP"]
     assert run.world.metadata["mode"] == "closed"
+
+
+def test_a_plan_log_re_simulates_like_the_full_testing_log():
+    from replay.engine import run_closed_loop
+    from replay.pipelines import make_pipeline
+    from replay.scenarios.comanipulation import closed_loop_setup, synthesize
+
+    plan, full = (
+        synthesize(2, 3, seed=1, condition="plan"),
+        synthesize(2, 3, seed=1, condition="test:comanip-passive"),
+    )
+    assert (
+        list(plan.streams) == ["object/pose"] and plan.metadata["scenario_id"] == full.metadata["scenario_id"]
+    )
+    runs = []
+    for log in (plan, full):
+        world, human, task = closed_loop_setup(dict(log.metadata), 0)
+        runs.append(
+            run_closed_loop(world, human, make_pipeline("comanip-passive"), task, 125.0, seed=4, max_s=91)
+        )
+    assert runs[0].outputs == runs[1].outputs and runs[0].world.streams == runs[1].world.streams

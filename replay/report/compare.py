@@ -189,6 +189,10 @@ def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
     out = []
     if design.get("notes"):
         out.append(["", "## Notes on the design", "", *(f"- {n}" for n in design["notes"])])
+    if design.get("mixed_model"):
+        from .mixed import mixed_model_section
+
+        out.append(mixed_model_section(d, design["mixed_model"]))
     training = d / "train" / "table43.md"
     if training.is_file():
         body = [ln for ln in training.read_text().splitlines() if not ln.startswith("# ")]

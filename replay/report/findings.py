@@ -10,6 +10,8 @@ one of these forms, all on the per-pipeline means of the report's summary:
   (larger) than Q's;
 - ``{"metric": M, "above_metric": N, "pipelines": [P, ...]}``: for each P, its mean of M is
   larger than its mean of N.
+- ``{"metric": M, "significant": True | False}``: the report's test between the pipelines on M
+  is (is not) significant at .05 (its stars; a missing or degenerate test is "not checked").
 
 A finding whose numbers are missing (a metric not computed, a pipeline not run) is reported as
 "not checked", never as reproduced.
@@ -65,6 +67,12 @@ def check(finding: dict[str, Any], summary: dict[str, Any]) -> dict[str, Any]:
             all(means[p] > other[p] for p in pipes),
             f"{metric} vs {finding['above_metric']}: " + "; ".join(parts),
         )
+    if "significant" in finding:
+        test = summary.get("metrics", {}).get(metric, {}).get("test") or {}
+        stars = test.get("stars", "")
+        if not stars:
+            return out(None, f"no test of {metric}")
+        return out((stars != "n.s.") == bool(finding["significant"]), f"{metric}: {test.get('report', '')}")
     raise ValueError(f"finding {finding.get('claim', finding)!r} has no rank, below/above or above_metric")
 
 

@@ -37,20 +37,89 @@ class Preset:
     train_trials: int = 0
     #: fixed pipeline parameters; a training step adds the trained models' paths
     params: dict = field(default_factory=dict)
-    #: "latin-square": each participant meets the pipelines in a row of a balanced Latin square
+    #: "latin-square": each participant meets the pipelines in a row of a balanced Latin square;
+    #: "random": in an order drawn per participant (seeded, so the design is reproducible)
     order: str = ""
-    #: "auto" or "rm-anova" (the study's repeated-measures ANOVA with Tukey HSD, whatever the data)
+    #: "auto" or "rm-anova" (the study's repeated-measures ANOVA with Tukey HSD, whatever the data),
+    #: or "anova-oneway" (the study's one-way ANOVA, with the paired test beside it)
     analysis: str = "auto"
     notes: tuple[str, ...] = ()
+    #: a linear mixed model over several metrics (``replay.report.mixed``), e.g. idle time by agent
+    mixed_model: dict = field(default_factory=dict)
 
 
 COMANIP_MODES = ("comanip-ml", "comanip-rb", "comanip-passive", "comanip-unyielding")
 COMANIP_SOURCE = "the co-manipulation study's test phase (20 participants)"
 VOTE = 10  # the voting buffer of the classifying modes: 10 predictions (80 ms at 125 Hz)
+ASSEMBLY = ("assembly-hindsight", "assembly-fixed-sequence")
+ASSEMBLY_SOURCE = "the assembly study's Table 2 (15 participants)"
+
+PICK = ("dnf-anticipatory", "dnf-non-anticipatory")
+PICK_SOURCE = "the pick-and-place study (10 participants, 20 trials per condition)"
 
 PRESETS: dict[str, Preset] = {
     p.name: p
     for p in (
+        Preset(
+            "pick-and-place",
+            "a person and a Panda pick three objects into a shared container; the robot's target from "
+            "four coupled neural fields, with and without anticipation, 10 participants x 20 trials, "
+            "closed loop (issue #6)",
+            "pick-and-place",
+            participants=10,
+            trials=20,
+            pipelines=PICK,
+            closed_loop=True,
+            condition="counterbalanced",
+            order="",
+            mixed_model={
+                "title": "Idle time: linear mixed model (agent x condition)",
+                "metrics": {"human": "pp_idle_time_human", "robot": "pp_idle_time_robot"},
+                "factor": "agent",
+            },
+            findings=(
+                {
+                    "claim": "collisions are fewer with anticipation",
+                    "metric": "pp_collisions",
+                    "pipeline": "dnf-anticipatory",
+                    "below": "dnf-non-anticipatory",
+                    "source": PICK_SOURCE,
+                },
+                {
+                    "claim": "collisions differ significantly between the conditions",
+                    "metric": "pp_collisions",
+                    "significant": True,
+                    "source": PICK_SOURCE,
+                },
+                *(
+                    {
+                        "claim": f"the {agent}'s idle time does not differ significantly",
+                        "metric": f"pp_idle_time_{agent}",
+                        "significant": False,
+                        "source": PICK_SOURCE,
+                    }
+                    for agent in ("human", "robot")
+                ),
+                {
+                    "claim": "task duration does not differ significantly",
+                    "metric": "task_completion_time",
+                    "significant": False,
+                    "source": PICK_SOURCE,
+                },
+            ),
+            notes=(
+                "Each trial is re-simulated under both conditions (paired); the order of the two "
+                "conditions is counterbalanced by participant id parity (odd ids anticipatory first, "
+                "recorded as each log's condition_order); synthetic participants neither learn nor tire, "
+                "so the order cannot change their results.",
+                "Collisions and task duration: Shapiro-Wilk on the paired differences of the "
+                "participants' means, then paired t or Wilcoxon (V, p, r). Idle time: the linear mixed "
+                "model agent x condition with random slopes for condition and agent within participant "
+                "(section below); the study found no significant difference in idle time.",
+                "The DNF parameters are the paper's Table 1 (pipeline parameter preset=paper); "
+                "preset=reference-code gives the published implementation's values.",
+            ),
+        ),
         Preset(
             "reaching-baselines",
             "the two baseline pipelines on synthetic reaching trials (open loop)",
@@ -69,6 +138,52 @@ PRESETS: dict[str, Preset] = {
             closed_loop=True,
         ),
         Preset(
+            "assembly",
+            "assembly with precedence constraints: the precedence algorithm with hindsight optimisation "
+            "against a fixed sequence, 15 participants, closed loop with a Kinova JACO2 (issue #7)",
+            "assembly",
+            participants=15,
+            trials=1,
+            pipelines=ASSEMBLY,
+            closed_loop=True,
+            condition="plan",  # the logs hold each trial's plan; both algorithms are re-simulated
+            order="random",
+            analysis="anova-oneway",
+            references=tuple(
+                {"metric": m, "pipeline": p, "published": v, "source": ASSEMBLY_SOURCE}
+                for m, values in (("robot_idle_pct", (42.3, 81.8)), ("human_idle_pct", (17.1, 5.2)))
+                for p, v in zip(ASSEMBLY, values, strict=True)
+            ),
+            findings=(
+                {
+                    "claim": "the precedence algorithm leaves the robot idle less than the fixed sequence",
+                    "metric": "robot_idle_pct",
+                    "pipeline": "assembly-hindsight",
+                    "below": "assembly-fixed-sequence",
+                    "source": ASSEMBLY_SOURCE,
+                },
+                {
+                    "claim": "the precedence algorithm leaves the human idle more than the fixed sequence",
+                    "metric": "human_idle_pct",
+                    "pipeline": "assembly-hindsight",
+                    "above": "assembly-fixed-sequence",
+                    "source": ASSEMBLY_SOURCE,
+                },
+            ),
+            notes=(
+                "The study's analysis is a one-way ANOVA between the two algorithms (F, df, p); the paired "
+                "test (paired t or Wilcoxon by the normality of the differences) is shown beside it, since "
+                "every participant met both.",
+                "Table 2's figures are placed in the issue's order: the precedence algorithm first "
+                "(robot idle 42.3 %, human idle 17.1 %), the fixed sequence second (81.8 %, 5.2 %).",
+                "Algorithms are met in a random order per participant, as in the study; synthetic "
+                "participants neither learn nor tire, so the order cannot change their results.",
+                "Constraint violations must be zero for both algorithms.",
+                "A Likert survey (eight items, four reverse-coded) can be added with --questionnaire "
+                "answers.csv --scales fixtures/assembly_survey.toml.",
+            ),
+        ),
+        Preset(
             "comanipulation",
             "co-manipulation conflict resolution: classifiers trained on 8 participants x 32 training "
             "trials, then the four robot modes on 20 participants x 10 testing trials (closed loop)",
@@ -77,7 +192,7 @@ PRESETS: dict[str, Preset] = {
             trials=10,
             pipelines=COMANIP_MODES,
             closed_loop=True,
-            condition="test:comanip-passive",
+            condition="plan",
             train="comanipulation",
             train_participants=8,
             train_trials=32,
@@ -215,12 +330,23 @@ def run_preset(
         "findings": list(preset.findings),
         "analysis": preset.analysis,
         "notes": list(preset.notes),
+        **({"mixed_model": dict(preset.mixed_model)} if preset.mixed_model else {}),
         **design_extra,
     }
     if preset.order == "latin-square":
         rows = latin_square(len(preset.pipelines))
         design["condition_order"] = {
             str(p): [preset.pipelines[i] for i in rows[(p - 1) % len(rows)]] for p in range(1, n_p + 1)
+        }
+    elif preset.order == "random":
+        import numpy as np
+
+        design["condition_order"] = {
+            str(p): [
+                preset.pipelines[i]
+                for i in np.random.default_rng([p, 0x0DE]).permutation(len(preset.pipelines))
+            ]
+            for p in range(1, n_p + 1)
         }
     return run_comparison(
         logs,

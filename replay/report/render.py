@@ -121,6 +121,12 @@ def metric_table(summary: dict[str, Any], family: str) -> list[list[str]]:
 
 
 HEAD = ["metric", "unit", "pipeline", "n", "mean", "SEM", "95 % CI", "test", ""]
+#: the analyses a design may ask for instead of the automatic choice (``summary.test_between``)
+ANALYSES = {
+    "rm-anova": "a repeated-measures ANOVA whatever the normality test says (Greenhouse–Geisser when "
+    "Mauchly's test rejects sphericity), then Tukey HSD",
+    "anova-oneway": "a one-way ANOVA between the pipelines (F, df, p), with the paired test beside it",
+}
 
 
 def _md_table(rows: list[list[str]]) -> str:
@@ -215,6 +221,10 @@ def write_documents(
         "Stars: * p < .05, ** p < .01, *** p < .001."
     )
     htm.append("<p>" + html.escape(md[-1]) + "</p>")
+    analysis = design.get("analysis", "auto")
+    if analysis in ANALYSES:
+        md += ["", f"This design asks for the study's own analysis: {ANALYSES[analysis]}."]
+        htm.append("<p>" + html.escape(md[-1]) + "</p>")
     for fam in families:
         rows = metric_table(summary, fam)
         md += ["", f"## {fam or 'other'}", "", _md_table(rows), ""]

@@ -54,7 +54,8 @@ def test_between(
 
     With three or more pipelines, ``analysis="auto"`` picks repeated-measures ANOVA (with Tukey
     HSD) when the paired differences look normal and Friedman (with Nemenyi) otherwise;
-    ``"rm-anova"`` always takes the ANOVA, as a study that reported it did."""
+    ``"rm-anova"`` always takes the ANOVA, as a study that reported it did; ``"anova-oneway"`` takes
+    the one-way ANOVA with the paired test beside it (``_oneway_and_paired``)."""
     from .. import stats
 
     wide = agg[agg["metric"] == metric].pivot(index="unit", columns="pipeline", values="value")
@@ -77,6 +78,8 @@ def test_between(
             "report": "constant difference",
             "stars": "",
         }
+    if analysis == "anova-oneway":
+        return _oneway_and_paired(wide, pipelines)
     if wide.shape[1] == 2:
         res = stats.compare_paired(wide[pipelines[0]].to_numpy(), wide[pipelines[1]].to_numpy())
         why = (
@@ -122,6 +125,28 @@ def test_between(
         "detail": asdict(res),
         "posthoc": posthoc,
     }
+
+
+def _oneway_and_paired(wide: pd.DataFrame, pipelines: list[str]) -> dict[str, Any]:
+    """``analysis="anova-oneway"``: the one-way ANOVA between pipelines over the per-unit values,
+    as a study that reported F, df and p did (it ignores the pairing), with the paired test of
+    two pipelines (``stats.compare_paired``) beside it as the alternative that respects it."""
+    from .. import stats
+
+    long = wide.reset_index().melt(id_vars="unit", var_name="pipeline", value_name="value")
+    res = stats.anova_oneway(long, dv="value", between="pipeline")
+    out = {
+        "test": "Anova",
+        "why": "the study's analysis: one-way ANOVA between the pipelines",
+        "report": res.report(),
+        "stars": res.stars,
+        "detail": asdict(res),
+    }
+    if wide.shape[1] == 2:
+        alt = stats.compare_paired(wide[pipelines[0]].to_numpy(), wide[pipelines[1]].to_numpy())
+        out["report"] += f"; paired alternative: {alt.test}, {alt.result.report()} {alt.stars}".rstrip()
+        out["paired"] = {"test": alt.test, "report": alt.result.report(), "stars": alt.stars}
+    return out
 
 
 def summarise(df: pd.DataFrame, metric_info: dict[str, dict], analysis: str = "auto") -> dict[str, Any]:

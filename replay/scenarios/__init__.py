@@ -24,9 +24,17 @@ class Scenario:
 
 
 def scenarios() -> dict[str, Scenario]:
-    from . import comanipulation, reaching
+    from . import assembly, comanipulation, pick_and_place, reaching
 
     return {
+        "assembly": Scenario(
+            "assembly",
+            "a person and a Kinova JACO2 at four workpieces with precedence constraints (issue #7)",
+            assembly.synthesize,
+            assembly.closed_loop_setup,
+            rate_hz=assembly.CONTROL_HZ,
+            max_s=assembly.MAX_S,
+        ),
         "comanipulation": Scenario(
             "comanipulation",
             "a human and a UR5 carry a box between parking locations (WH/CD/CP; issue #5)",
@@ -34,6 +42,14 @@ def scenarios() -> dict[str, Scenario]:
             comanipulation.closed_loop_setup,
             rate_hz=comanipulation.CONTROL_HZ,
             max_s=comanipulation.MAX_S,
+        ),
+        "pick-and-place": Scenario(
+            "pick-and-place",
+            "a person and a Panda pick three objects into a shared container; DNF robot (issue #6)",
+            pick_and_place.synthesize,
+            pick_and_place.closed_loop_setup,
+            rate_hz=pick_and_place.RATE_HZ,
+            max_s=pick_and_place.MAX_S,
         ),
         "reaching": Scenario(
             "reaching",

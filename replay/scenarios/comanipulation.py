@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from ..log import TWIST_COLUMNS, TWIST_UNITS, Log, Stream
+from ..log import POSE_COLUMNS, POSE_UNITS, TWIST_COLUMNS, TWIST_UNITS, Event, Log, Stream
 from ..pipelines.base import Context
+from ..synthetic import EPOCH_NS
 from .comanipulation_human import ComanipHuman, participant_params
 from .comanipulation_layout import Scenario, load_layout, scenario_for_trial
 from .comanipulation_world import (  # noqa: F401 - the world's names, re-exported
@@ -95,7 +96,8 @@ def _log_id(participant: int, trial: int, phase: str, pipeline: str) -> str:
 
 
 def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: str = "") -> Log:
-    """One trial as a log (see ``parse_condition`` for ``condition``).
+    """One trial as a log (see ``parse_condition`` for ``condition``; ``"plan"`` gives a testing
+    trial's plan only, the start pose and the metadata ``closed_loop_setup`` needs).
 
     Streams: ``human/wrench`` and ``robot/wrench`` at 1 kHz; at 125 Hz ``object/pose``,
     ``object/twist``, ``robot/cmd_twist``, ``robot/target`` (x y z, NaN without a target),
@@ -103,11 +105,29 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
     """
     from ..pipelines import make_pipeline
 
-    phase, pipe_name, pipe_params = parse_condition(condition)
+    plan = condition.strip() == "plan"
+    phase, pipe_name, pipe_params = parse_condition("test:comanip-passive" if plan else condition)
     scenario = scenario_for_trial(phase, trial)
     world, human, desc = _setup(phase, scenario, participant, seed)
     pipeline = make_pipeline(pipe_name, **pipe_params)
     cond = "training" if phase == "training" else f"test:{pipe_name}"
+    if plan:  # the testing trial's plan only: what a closed-loop comparison re-simulates from
+        meta = {
+            "log_id": _log_id(participant, trial, phase, "plan"),
+            "scenario": "comanipulation",
+            "participant": participant,
+            "trial": trial,
+            "condition": "plan",
+            "scenario_id": scenario.id,
+            "seed": seed,
+            "human_model": human.params.to_json(),
+            "scenario_description": desc,
+        }
+        start = np.array([[*desc["start"], 0.0, 0.0, 0.0, 1.0]])
+        pose = Stream("object/pose", np.array([EPOCH_NS]), start, POSE_COLUMNS, POSE_UNITS, "world")
+        return Log.from_streams(
+            [pose], [Event(EPOCH_NS, "trial_start", {"scenario_id": scenario.id})], metadata=meta
+        )
     meta = {
         "log_id": _log_id(participant, trial, phase, pipe_name),
         "scenario": "comanipulation",

@@ -1,0 +1,402 @@
+"""Dynamic Neural Fields: Amari fields, kernels, the two parameter presets and the four-field
+architecture of the pick-and-place study (issue #6), with a leading batch-of-trials axis.
+
+Each field obeys Amari's equation, integrated by forward Euler (Euler–Maruyama for the noise):
+
+    τ u̇ = −u + h + s(x, t) + Σ_c [ (k_c * g(u_src))(x) + A_glob,c · Σ_x' g(u_src(x')) ] + q ξ(x, t)
+    u ← u + Δt/τ · (−u + h + s + couplings + (q/√Δt) ξ),   g(u) = 1 / (1 + exp(−β (u − θ)))
+
+Space is 50 cm sampled at Δx = 0.5 cm (100 samples); every kernel and stimulus width is in
+*samples*, as in the study's published code (Table 1 of the paper gives no unit for the widths;
+we read them the same way). Kernels are truncated at 5σ, not normalised, and convolved with zero
+padding (no wrap-around: a peak at one edge does not excite the other edge). A Gaussian kernel
+``A exp(−d²/2σ²)`` may carry global inhibition, a Mexican hat is
+``A_exc exp(−d²/2σ_exc²) − A_inh exp(−d²/2σ_inh²)``; either adds ``A_glob · Σ output`` (A_glob < 0
+inhibits). The paper's "A_glob" values are inhibition strengths (positive); the ``paper`` preset
+stores them negated so that both presets use the code's sign convention.
+
+Time is log time: τ and Δt are in ms of log time. The default Euler step is 20 ms (Δt/τ = 0.2,
+one step per tick of the pick-and-place scenario's 50 Hz clock): small enough that forward Euler
+follows the continuous dynamics closely (the error is first order in Δt/τ), large enough to run
+far faster than real time. The study's implementation stepped a free-running loop at Δt = 65 ms;
+``Architecture(..., dt_ms=65)`` reproduces that.
+
+Update order. The study's simulation steps its elements in the order they were added: each
+field first, then the kernels reading it. A field therefore sees its stimuli of the current step
+and every field-to-field input (its own lateral kernel and every coupling) as computed from the
+fields' outputs of the *previous* step. That is a synchronous update, which is what ``step`` does:
+all coupling inputs come from the outputs before the step, stimuli are those of the step (as we
+read the code; we did not run it). Its noise elements also step after their fields, so a field
+gets the previous step's draw, which makes no difference for white noise.
+
+Noise: by default a trial reads its noise from a shared table of 2**20 standard normals, from an
+offset drawn with its own seed (``noise_table``; far cheaper than a generator per trial, which
+``noise_table=False`` gives: the noise then dominated the batch's cost). It repeats after 52 s
+of log time, longer than a trial.
+
+Batch and single trial give bitwise-equal results: each trial has its own noise stream, every
+elementwise operation acts on each trial's row alone, and the convolutions (one matrix product per
+source field, all its targets at once) are computed exactly on a fixed-point grid (``quantise``),
+so that BLAS's batch-dependent summation order cannot change a bit.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+FIELDS = ("aol", "orl", "asl", "ael")
+N_SAMPLES = 100
+DX_CM = 0.5
+LENGTH_CM = 50.0
+OBJECT_SLOTS_CM = (12.5, 25.0, 37.5)
+TRUNCATE_SIGMAS = 5.0
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """An input to field ``target`` from the output of field ``source`` through a kernel."""
+
+    source: str
+    target: str
+    kind: str  # "gauss" or "mexican-hat"
+    a: float  # amplitude (A, or A_exc for a Mexican hat)
+    sigma: float  # samples (σ, or σ_exc)
+    a_inh: float = 0.0
+    sigma_inh: float = 0.0
+    a_glob: float = 0.0  # added as a_glob * sum(output); negative inhibits
+
+    def weights(self) -> np.ndarray:
+        """The kernel on offsets −R..R samples, R = ceil(5 σ) of the widest part."""
+        widest = max(self.sigma, self.sigma_inh)
+        r = int(np.ceil(TRUNCATE_SIGMAS * widest))
+        d = np.arange(-r, r + 1, dtype=np.float64)
+        w = self.a * np.exp(-0.5 * (d / self.sigma) ** 2)
+        if self.kind == "mexican-hat":
+            w = w - self.a_inh * np.exp(-0.5 * (d / self.sigma_inh) ** 2)
+        elif self.kind != "gauss":
+            raise ValueError(f"unknown kernel kind {self.kind!r}")
+        return w
+
+
+@dataclass(frozen=True)
+class DnfParams:
+    """A parameter preset: field dynamics, stimuli and couplings."""
+
+    name: str
+    tau_ms: float = 100.0
+    h: float = -5.0
+    beta: float = 4.0
+    theta: float = 0.0
+    q: float = 0.05
+    object_sigma: float = 3.0  # samples
+    object_amplitude: float = 5.0
+    hand_sigma: float = 4.0  # samples
+    target_threshold: float = 0.1  # AEL samples above this vote for the robot's target
+    couplings: tuple[Coupling, ...] = ()
+    source: str = ""
+
+    def without(self, source: str, target: str) -> DnfParams:
+        """The same preset less one coupling (the non-anticipatory architecture drops ASL → AEL)."""
+        kept = tuple(c for c in self.couplings if (c.source, c.target) != (source, target))
+        return replace(self, couplings=kept, name=f"{self.name}-without-{source}-{target}")
+
+
+G, MH = "gauss", "mexican-hat"
+PRESETS: dict[str, DnfParams] = {
+    # The paper's Table 1. ORL has the Mexican hat (several objects held at once), the others a
+    # Gaussian with global inhibition (one peak).
+    "paper": DnfParams(
+        "paper",
+        q=0.05,
+        couplings=(
+            Coupling("aol", "aol", G, 1.5, 1.0, a_glob=-0.05),
+            Coupling("orl", "orl", MH, 2.0, 1.0, 1.5, 0.5),
+            Coupling("asl", "asl", G, 1.5, 1.0, a_glob=-0.05),
+            Coupling("ael", "ael", G, 2.8, 2.5, a_glob=-1.1),
+            Coupling("aol", "asl", G, 0.755, 3.0),
+            Coupling("orl", "asl", G, 0.7, 1.9),
+            Coupling("orl", "ael", G, 1.5, 3.0),
+            Coupling("asl", "ael", G, -2.5, 4.0),
+        ),
+        source="the study's Table 1",
+    ),
+    # The values the issue reads from the study's published implementation
+    # (Jgocunha/vr-hr-joint-task with Jgocunha/dynamic-neural-field-composer). There the
+    # Mexican hat ("lateral interactions", with global inhibition) is in ASL and AEL, ORL has a
+    # plain Gaussian: the paper and the code disagree on which layers hold several peaks.
+    "reference-code": DnfParams(
+        "reference-code",
+        q=0.001,
+        couplings=(
+            Coupling("aol", "aol", G, 1.5, 1.0),
+            Coupling("asl", "asl", MH, 2.0, 1.0, 1.5, 0.5, a_glob=-0.1),
+            Coupling("aol", "asl", G, 0.755, 2.4),
+            Coupling("orl", "orl", G, 2.0, 1.0),
+            Coupling("orl", "asl", G, 0.7, 1.9),
+            Coupling("asl", "ael", G, -1.5, 1.0),
+            Coupling("ael", "ael", MH, 8.143, 4.75, 5.677, 3.375, a_glob=-2.5),
+            Coupling("orl", "ael", G, 1.5, 2.0),
+        ),
+        source="Jgocunha/vr-hr-joint-task (as the issue reads it)",
+    ),
+}
+
+
+def sample_positions() -> np.ndarray:
+    """Field coordinates of the samples (cm): 0, 0.5, ..., 49.5."""
+    return np.arange(N_SAMPLES) * DX_CM
+
+
+def gauss_stimulus(center_cm: np.ndarray, sigma: float, amplitude: np.ndarray) -> np.ndarray:
+    """Gaussian stimuli (..., N): width ``sigma`` in samples, centres in cm, one per leading index."""
+    x = np.arange(N_SAMPLES, dtype=np.float64)
+    c = np.asarray(center_cm, dtype=np.float64)[..., None] / DX_CM
+    return np.asarray(amplitude, dtype=np.float64)[..., None] * np.exp(-0.5 * ((x - c) / sigma) ** 2)
+
+
+def sigmoid(u: np.ndarray, beta: float, theta: float, out: np.ndarray | None = None) -> np.ndarray:
+    """1 / (1 + exp(−β (u − θ))), into ``out`` when given (the same operations either way)."""
+    if theta:
+        out = np.subtract(u, theta, out=out)
+        np.multiply(out, -beta, out=out)
+    else:  # u − 0 is u, bit for bit
+        out = np.multiply(u, -beta, out=out)
+    np.exp(out, out=out)
+    np.add(out, 1.0, out=out)
+    return np.reciprocal(out, out=out)
+
+
+#: fixed-point grid of the coupling products: outputs and weights are rounded to multiples of
+#: 2**-QUANT_BITS so that every product and partial sum of a convolution is exact in float64
+QUANT_BITS = 20
+_Q = float(2**QUANT_BITS)
+
+
+def quantise(x: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(x, dtype=np.float64) * _Q) / _Q
+
+
+def coupling_matrix(c: Coupling) -> np.ndarray:
+    """(N, N) matrix M with input = output @ M: the truncated kernel on |i − j| (zero beyond the
+    edges, no wrap-around) plus ``a_glob`` everywhere, on the fixed-point grid."""
+    w = c.weights()
+    r = (len(w) - 1) // 2
+    d = np.arange(N_SAMPLES)[:, None] - np.arange(N_SAMPLES)[None, :]
+    m = np.where(np.abs(d) <= r, w[np.clip(d + r, 0, 2 * r)], 0.0) + c.a_glob
+    return quantise(m)
+
+
+@dataclass
+class _Source:
+    """The couplings reading one field's output, as one matrix with a block per target."""
+
+    index: int
+    targets: tuple[int, ...]
+    matrix: np.ndarray  # (N, n_targets * N)
+
+
+def _sources(params: DnfParams) -> list[_Source]:
+    out = []
+    for si, src in enumerate(FIELDS):
+        cs = [c for c in params.couplings if c.source == src]
+        targets: list[int] = []
+        blocks: list[np.ndarray] = []
+        for c in cs:
+            ti = FIELDS.index(c.target)
+            if ti in targets:  # two couplings between the same fields add up
+                blocks[targets.index(ti)] = blocks[targets.index(ti)] + coupling_matrix(c)
+            else:
+                targets.append(ti)
+                blocks.append(coupling_matrix(c))
+        if blocks:
+            out.append(_Source(si, tuple(targets), np.ascontiguousarray(np.concatenate(blocks, axis=1))))
+    return out
+
+
+#: the shared noise table: standard normals from a fixed seed. A trial reads 400 a step from its
+#: own random offset, so it repeats after NOISE_TABLE_SIZE / 400 steps (52 s of log time at 20 ms).
+NOISE_TABLE_SIZE = 2**20
+_PER_STEP = len(FIELDS) * N_SAMPLES
+
+
+@functools.cache
+def noise_table() -> np.ndarray:
+    t = np.random.default_rng(0x5EED_D9F).standard_normal(NOISE_TABLE_SIZE)
+    t.setflags(write=False)
+    return t
+
+
+@functools.cache
+def noise_rows() -> np.ndarray:
+    """Every stretch of ``_PER_STEP`` table entries (wrapping at the end), as rows of a view."""
+    t = noise_table()
+    return np.lib.stride_tricks.sliding_window_view(np.concatenate([t, t[:_PER_STEP]]), _PER_STEP)
+
+
+@dataclass
+class FieldState:
+    """Activations ``u`` (B, 4, N) in ``FIELDS`` order and the step count (a value; copy to branch)."""
+
+    u: np.ndarray
+    steps: int = 0
+
+    def copy(self) -> FieldState:
+        return FieldState(self.u.copy(), self.steps)
+
+
+@dataclass
+class Architecture:
+    """The four coupled fields for ``trials`` trials at once.
+
+    ``seeds`` (one per trial) seed each trial's own noise stream (its offset into the noise table,
+    or its own generator with ``noise_table=False``), so a trial gives the same numbers alone or in
+    any batch. ``anticipatory=False`` drops the ASL → AEL coupling. ``step`` uses preallocated
+    scratch arrays: one ``Architecture`` steps one batch at a time (not thread-safe).
+    """
+
+    params: DnfParams
+    seeds: tuple[int, ...] = (0,)
+    anticipatory: bool = True
+    dt_ms: float = 20.0
+    noise_block: int = 64  # with noise_table=False: drawn per trial in blocks of this many steps
+    noise_table: bool = True
+    _sources: list = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        p = self.params if self.anticipatory else self.params.without("asl", "ael")
+        self.active = p
+        self._sources = _sources(p)
+        self._index = {f: i for i, f in enumerate(FIELDS)}
+        self._rngs = [np.random.default_rng([int(s), 0xD9F]) for s in self.seeds]
+        self._noise = np.zeros((len(self.seeds), self.noise_block, len(FIELDS), N_SAMPLES))
+        self._offsets = np.array([int(g.integers(NOISE_TABLE_SIZE)) for g in self._rngs], dtype=np.int64)
+        self._noise_at = 0 if self.noise_table else self.noise_block
+        self._scratch: tuple[np.ndarray, ...] | None = None
+        self._conv: list[np.ndarray] = []
+
+    @property
+    def trials(self) -> int:
+        return len(self.seeds)
+
+    def reset(self) -> FieldState:
+        self._rngs = [np.random.default_rng([int(s), 0xD9F]) for s in self.seeds]
+        self._offsets = np.array([int(g.integers(NOISE_TABLE_SIZE)) for g in self._rngs], dtype=np.int64)
+        self._noise_at = 0 if self.noise_table else self.noise_block
+        return FieldState(np.full((self.trials, len(FIELDS), N_SAMPLES), self.params.h))
+
+    def _draw(self) -> np.ndarray:
+        if self.noise_table:
+            # each trial reads its own stretch of the shared table, from its own random offset
+            start = (self._offsets + self._noise_at * _PER_STEP) % NOISE_TABLE_SIZE
+            self._noise_at += 1
+            return noise_rows()[start].reshape(-1, len(FIELDS), N_SAMPLES)
+        if self._noise_at >= self.noise_block:
+            for i, g in enumerate(self._rngs):
+                g.standard_normal(out=self._noise[i])
+            self._noise_at = 0
+        xi = self._noise[:, self._noise_at]
+        self._noise_at += 1
+        return xi
+
+    def _work(self, b: int) -> tuple[np.ndarray, ...]:
+        # preallocated scratch arrays: large temporaries cost more (allocation, page faults) than
+        # the arithmetic on them
+        if self._scratch is None or self._scratch[0].shape[0] != b:
+            shape = (b, len(FIELDS), N_SAMPLES)
+            self._scratch = (np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape))
+            self._conv = [np.empty((b, s.matrix.shape[1])) for s in self._sources]
+        return self._scratch
+
+    def interactions(self, out: np.ndarray, total: np.ndarray | None = None) -> np.ndarray:
+        """Every field's lateral and coupling input (B, 4, N) from the outputs ``out`` (B, 4, N).
+
+        Outputs and weights lie on a 2**-20 grid and every partial sum stays below 2**13, so each
+        product and sum is exact in float64: the BLAS product gives the same bits whatever its
+        summation order, hence whatever the batch size (a rounding of 1e-6 at most, far below the
+        noise)."""
+        b = out.shape[0]
+        scratch = self._work(b)
+        total = np.zeros_like(out) if total is None else total
+        total[...] = 0.0
+        q = scratch[3]
+        np.multiply(out, _Q, out=q)
+        np.rint(q, out=q)
+        np.multiply(q, 1.0 / _Q, out=q)  # exact: 1/_Q is a power of two
+        for s, conv in zip(self._sources, self._conv, strict=True):
+            src = q[:, s.index]
+            # samples far below threshold have an output of exactly 0 on the grid: leaving them out
+            # of the product changes no bit of an exact sum, and most of a field is at rest
+            live = np.flatnonzero(src.any(axis=0))
+            if not live.size:
+                continue
+            if live.size < N_SAMPLES // 2:
+                conv = np.matmul(src[:, live], s.matrix[live])
+            else:
+                np.matmul(src, s.matrix, out=conv)
+            for j, ti in enumerate(s.targets):
+                total[:, ti] += conv[:, j * N_SAMPLES : (j + 1) * N_SAMPLES]
+        return total
+
+    def step(self, state: FieldState, stimuli: np.ndarray) -> FieldState:
+        """One Euler step: ``stimuli`` (B, 4, N) are the external inputs of this step."""
+        p = self.active
+        out, drive, total, _ = self._work(state.u.shape[0])
+        sigmoid(state.u, p.beta, p.theta, out=out)
+        self.interactions(out, total)
+        np.subtract(p.h, state.u, out=drive)  # −u + h
+        drive += stimuli
+        drive += total
+        if p.q:
+            np.multiply(self._draw(), p.q / np.sqrt(self.dt_ms), out=out)
+            drive += out
+        drive *= self.dt_ms / p.tau_ms
+        return FieldState(state.u + drive, state.steps + 1)
+
+    def output(self, state: FieldState) -> np.ndarray:
+        return sigmoid(state.u, self.active.beta, self.active.theta)
+
+
+# -- reading the fields ---------------------------------------------------------------------
+
+
+def hand_stimulus(hand_xyz: np.ndarray, line_x: float, table_z: float, sigma: float = 4.0) -> np.ndarray:
+    """The AOL's input (..., N) from hand positions (..., 3) in m: a Gaussian (σ in samples) at
+    p = (y + 0.25) / 0.5 · 50 cm, of amplitude 1 / max(d, 0.01), d (m) the hand's distance from the
+    line of objects (x = ``line_x``, z = ``table_z``)."""
+    h = np.asarray(hand_xyz, dtype=np.float64)
+    p = (h[..., 1] + 0.25) / 0.5 * LENGTH_CM
+    d = np.sqrt((h[..., 0] - line_x) ** 2 + (h[..., 2] - table_z) ** 2)
+    return gauss_stimulus(p, sigma, 1.0 / np.maximum(d, 0.01))
+
+
+def object_stimulus(present: np.ndarray, slots_cm: np.ndarray, params: DnfParams) -> np.ndarray:
+    """The ORL's input (..., N): one Gaussian per object at its slot, amplitude 5 when present, 0 gone."""
+    amp = np.where(np.asarray(present, dtype=bool), params.object_amplitude, 0.0)
+    return gauss_stimulus(np.asarray(slots_cm)[None, :], params.object_sigma, amp).sum(axis=-2)
+
+
+def target_object(u_ael: np.ndarray, slots_cm: np.ndarray, threshold: float) -> np.ndarray:
+    """The robot's target (...,): the object slot nearest to the centroid of the AEL samples with
+    u > ``threshold``; −1 when none exceeds it."""
+    x = sample_positions()
+    above = u_ael > threshold
+    n = above.sum(axis=-1)
+    centroid = (above * x).sum(axis=-1) / np.maximum(n, 1)
+    nearest = np.abs(centroid[..., None] - np.asarray(slots_cm)).argmin(axis=-1)
+    return np.where(n > 0, nearest, -1)
+
+
+def inferred_object(u_asl: np.ndarray, out_asl: np.ndarray, slots_cm: np.ndarray) -> np.ndarray:
+    """Probabilities (..., G) over the objects from the ASL: the supra-threshold output mass in each
+    object's half-way window (±6.25 cm), normalised; NaN where no ASL sample is above threshold."""
+    x = sample_positions()
+    slots = np.asarray(slots_cm, dtype=np.float64)
+    nearest = np.abs(x[:, None] - slots[None, :]).argmin(axis=1)  # (N,) object of each sample
+    near = np.abs(x[:, None] - slots[None, :]).min(axis=1) <= 6.25
+    mass = np.where(u_asl > 0, out_asl, 0.0)
+    per = np.stack([(mass * ((nearest == g) & near)).sum(axis=-1) for g in range(len(slots))], axis=-1)
+    total = per.sum(axis=-1, keepdims=True)
+    return np.where(total > 0, per / np.where(total > 0, total, 1.0), np.nan)
