@@ -97,23 +97,16 @@ def test_convert_refuses_to_overwrite_its_input(tmp_path, small_log):
 
 
 def test_every_command_has_help():
-    commands = [
-        "inspect",
-        "convert",
-        "bench",
-        "demo",
-        "synth",
-        "pipelines",
-        "run",
-        "view",
-        "compare",
-        "report",
-        "presets",
-        "label agree",
-        "label merge",
-        "label import",
-        "label export",
-    ]
+    import typer.main
+
+    group = typer.main.get_command(app)
+    commands = []
+    for name, cmd in sorted(group.commands.items()):
+        sub = getattr(cmd, "commands", None)
+        commands += [f"{name} {s}" for s in sorted(sub)] if sub else [name]
+    # every command, the label group's included, and the ones each study added
+    assert {"features", "train", "label serve", "label suggest", "label view", "run"} <= set(commands)
+    assert len(commands) >= 21
     for cmd in commands:
         res = runner.invoke(app, [*cmd.split(), "--help"])
         assert res.exit_code == 0 and "Usage" in res.output, cmd
