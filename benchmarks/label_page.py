@@ -28,21 +28,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from replay.labeling.browser import CHROMIUM as _CHROMIUM  # noqa: E402
+from replay.labeling.browser import CHROMIUM_ARGS  # noqa: E402
 from replay.labeling.logview import Panel  # noqa: E402
 from replay.labeling.server import make_server  # noqa: E402
 from replay.readers.writers import write_mcap  # noqa: E402
 from replay.synthetic import comanipulation_like  # noqa: E402
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+CHROMIUM = str(_CHROMIUM)
+ARGS = list(CHROMIUM_ARGS)
 STALE = """() => { const S = window.__labelPage, w = S.view.t1 - S.view.t0;
   return S.panels.every(p => p.fetched && p.fetched.t0 <= S.view.t0 + 1e-9 && p.fetched.t1 >= S.view.t1 - 1e-9
     && (p.fetched.mode === 'full' || (p.fetched.t1 - p.fetched.t0) / w <= 3.5)); }"""

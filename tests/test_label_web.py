@@ -4,28 +4,19 @@ zooming to full resolution, playback, and the token off loopback."""
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
 from playwright.sync_api import sync_playwright
 
 from replay.labeling import LabelDoc, LabelStore
+from replay.labeling.browser import CHROMIUM, CHROMIUM_ARGS
 from replay.labeling.server import make_server
 from replay.log import Segment, Stream
 from replay.readers.writers import write_mcap
 from replay.synthetic import comanipulation_like
 
-CHROMIUM = Path("/usr/bin/chromium")
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+ARGS = list(CHROMIUM_ARGS)
 pytestmark = pytest.mark.skipif(
     not CHROMIUM.exists(),
     reason="Debian's chromium is not installed at /usr/bin/chromium (.ci/run installs it)",
