@@ -73,9 +73,8 @@ def comanipulation_benchmark(
     from .batch import plan, run_sweep
     from .engine import run_open_loop
     from .pipelines import make_pipeline
-    from .readers.writers import write_log
     from .report.compare import evaluate_run
-    from .scenarios import synthesize_logs
+    from .report.presets import write_trials
 
     say = (lambda m: print(m, file=sys.stderr)) if progress else (lambda m: None)
     say("  training a forest (50 trees, depth 10) and rules")
@@ -90,10 +89,7 @@ def comanipulation_benchmark(
         t0 = time.perf_counter()
         run_open_loop(log, pipe, 125.0)
         rates.append(span / (time.perf_counter() - t0))
-    paths = []
-    for trial_log in synthesize_logs("comanipulation", participants, 10, condition="plan"):
-        paths.append(work / "logs" / f"{trial_log.metadata['log_id']}.mcap")
-        write_log(trial_log, paths[-1], "mcap")
+    paths = write_trials("comanipulation", participants, 10, work / "logs", "plan")
     jobs = plan([str(p) for p in paths], MODES, [0], 125.0, mode="closed", params=params)
     walls: dict[str, float] = {}
     simulated = 0.0

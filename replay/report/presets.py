@@ -255,6 +255,17 @@ PRESETS: dict[str, Preset] = {
 }
 
 
+def write_trials(
+    scenario: str, participants: int, trials: int, folder: Path, condition: str = "", seed: int = 0
+) -> list[Path]:
+    """Synthesise every (participant, trial) of ``scenario`` into ``folder`` as ``<log_id>.mcap``."""
+    paths = []
+    for log in synthesize_logs(scenario, participants, trials, seed=seed, condition=condition):
+        paths.append(folder / f"{log.metadata['log_id']}.mcap")
+        write_log(log, paths[-1], "mcap")
+    return paths
+
+
 def latin_square(k: int) -> list[list[int]]:
     """A balanced Latin square (Williams design) of ``k`` conditions: row r is the order of the
     participants r, r + k, ...; for even ``k`` every condition follows every other once."""
@@ -311,12 +322,7 @@ def run_preset(
         trained, design_extra = TRAINING[preset.train](out / "train", tp, tt, progress)
         for pipe, extra in trained.items():
             params.setdefault(pipe, {}).update(extra)
-    logs_dir = out / "logs"
-    logs = []
-    for log in synthesize_logs(preset.scenario, n_p, n_t, seed=0, condition=preset.condition):
-        path = logs_dir / f"{log.metadata['log_id']}.mcap"
-        write_log(log, path, "mcap")
-        logs.append(path)
+    logs = write_trials(preset.scenario, n_p, n_t, out / "logs", preset.condition)
     shrunk = (n_p, n_t) != (preset.participants, preset.trials)
     design = {
         "preset": name,

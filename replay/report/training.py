@@ -23,15 +23,9 @@ def train_comanipulation(
     Random Forest and the rules (the quick grid: one configuration each, three cross-validations;
     ``replay train --grid full`` runs the study's whole grid on the same table)."""
     from ..learn.train import table_from_logs, train_models
-    from ..readers.writers import write_log
-    from ..scenarios import synthesize_logs
+    from .presets import write_trials
 
-    logs_dir = out / "logs"
-    paths = []
-    for log in synthesize_logs("comanipulation", participants, trials, seed=0, condition="training"):
-        path = logs_dir / f"{log.metadata['log_id']}.mcap"
-        write_log(log, path, "mcap")
-        paths.append(path)
+    paths = write_trials("comanipulation", participants, trials, out / "logs", "training")
     table = table_from_logs(paths)
     table.to_parquet(out / "features.parquet", index=False)
     say = (lambda msg: print(msg, flush=True)) if progress else None
