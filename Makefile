@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+TORCH  ?= 2.13.0
 
 .PHONY: demo test bench lint fixtures clean
 
@@ -11,7 +12,9 @@ $(STAMP): pyproject.toml
 		{ echo "hrc-replay needs Python 3.11 or newer ($(PYTHON) is older)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	# the CPU build of torch first: left to resolve `torch>=2.13` alone, pip takes a CUDA build of GBs
+	$(PY) -m pip install --quiet 'torch==$(TORCH)'
+	$(PY) -m pip install --quiet -e '.[dev,learn]'
 	touch $(STAMP)
 
 demo: $(STAMP)
