@@ -205,3 +205,20 @@ def test_three_pipelines_get_an_omnibus_test_and_post_hoc_pairs():
     skewed = agg.assign(value=np.exp(agg["value"] * 3) * (agg["unit"] == "0").map({True: 50, False: 1}))
     auto = test_between(skewed, "m", ["a", "b", "c"])
     assert auto["test"] == "Friedman" and auto["report"].count("–") == 3 and "Nemenyi" in auto["report"]
+
+
+def test_a_metric_that_never_varies_gets_no_figures(compared, tmp_path):
+    import shutil
+
+    d = tmp_path / "copy"
+    shutil.copytree(compared, d)
+    df = pd.read_parquet(d / "metrics.parquet")
+    df.loc[df["metric"] == "hand_path_length", "value"] = 0.0  # the same in every trial
+    df.to_parquet(d / "metrics.parquet", index=False)
+    shutil.rmtree(d / "figures")
+    build_report(d)
+    figs = {p.name for p in (d / "figures").iterdir()}
+    assert not any(f.startswith("hand_path_length-") for f in figs)
+    assert "conflict_fraction-bar.png" in figs  # a varying metric keeps its three
+    md = (d / "report.md").read_text()
+    assert "(hand_path_length: the same value in every trial, or none; no figure)" in md

@@ -173,6 +173,11 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
     if len(df):
         agg, unit = per_unit(df)
         for name, m in summary["metrics"].items():
+            values = df.loc[df["metric"] == name, "value"].dropna().to_numpy()
+            if not values.size or (values == values[0]).all():
+                # the same in every trial (a violation count of 0, say): the table says it all, and
+                # three figures of one flat line would cost a report a tenth of its time for nothing
+                continue
             figures[f"{name}-bar.png"] = bar_figure(name, m)
             figures[f"{name}-paired.png"] = paired_figure(name, agg, summary["pipelines"], unit)
             figures[f"{name}-dist.png"] = distribution_figure(name, df, summary["pipelines"])

@@ -232,6 +232,9 @@ def write_documents(
         for name, info in summary["metrics"].items():
             if info.get("family") != fam:
                 continue
+            if not any(f"{name}-{kind}.png" in figures for kind in ("bar", "paired", "dist")):
+                md.append(f"({name}: the same value in every trial, or none; no figure)")
+                htm.append(f"<p>{html.escape(md[-1])}</p>")
             for kind in ("bar", "paired", "dist"):
                 fname = f"{name}-{kind}.png"
                 if fname in figures:
