@@ -24,7 +24,7 @@ class Scenario:
 
 
 def scenarios() -> dict[str, Scenario]:
-    from . import assembly, comanipulation, pick_and_place, reaching
+    from . import assembly, comanipulation, cotransport, pick_and_place, reaching
 
     return {
         "assembly": Scenario(
@@ -42,6 +42,14 @@ def scenarios() -> dict[str, Scenario]:
             comanipulation.closed_loop_setup,
             rate_hz=comanipulation.CONTROL_HZ,
             max_s=comanipulation.MAX_S,
+        ),
+        "cotransport": Scenario(
+            "cotransport",
+            "a person guides a 1 m tray held by a compliant robot to changing targets by force (issue #8)",
+            cotransport.synthesize,
+            cotransport.closed_loop_setup,
+            rate_hz=cotransport.CONTROL_HZ,
+            max_s=cotransport.MAX_S,
         ),
         "pick-and-place": Scenario(
             "pick-and-place",
