@@ -179,6 +179,9 @@ def bench(
     pick_and_place: Annotated[
         bool, typer.Option(help="Run the pick-and-place section (the four DNF fields against real time).")
     ] = True,
+    cotransport: Annotated[
+        bool, typer.Option(help="Run the co-transport section (chunk inference latency, closed-loop speed).")
+    ] = True,
 ) -> None:
     """Benchmarks: reader and engine speed, sweep speed-up on Dask, co-manipulation speed against real
     time, peak memory on a long log."""
@@ -194,6 +197,7 @@ def bench(
         comanipulation=comanipulation,
         assembly=assembly,
         pick_and_place=pick_and_place,
+        cotransport=cotransport,
     )
     text = json.dumps(result, indent=2, sort_keys=True)
     if out:
@@ -232,7 +236,8 @@ def synth(
     fmt: Annotated[str, typer.Option("--format", help="mcap, ros1, ros2 or parquet.")] = "mcap",
     condition: Annotated[str, typer.Option(help="Condition name stored in each log's metadata.")] = "",
 ) -> None:
-    """Synthesise logs of a scenario (scenarios: reaching)."""
+    """Synthesise logs of a scenario: assembly, comanipulation, cotransport, pick-and-place or
+    reaching (each study's conditions are in the README)."""
     from rich.progress import track
 
     from .readers.writers import FORMATS, write_log
@@ -285,7 +290,13 @@ def run(
     pipeline: Annotated[str, typer.Option("--pipeline", "-p", help="A name from `replay pipelines`.")],
     out: Annotated[Path, typer.Option(help="Directory for outputs.parquet and manifest.json.")],
     seed: Annotated[int, typer.Option(help="Seed of the run's random generator.")] = 0,
-    rate: Annotated[float, typer.Option(help="Tick rate of the virtual clock (Hz).")] = 100.0,
+    rate: Annotated[
+        float | None,
+        typer.Option(
+            help="Tick rate of the virtual clock (Hz); default the control rate of the log's scenario "
+            "(50 co-transport, 125 co-manipulation...), else 100."
+        ),
+    ] = None,
     mapping: MappingOpt = None,
     param: Annotated[
         list[str] | None,
@@ -302,6 +313,11 @@ def run(
 
     pipe = make_pipeline(pipeline, **parse_params(param or []))
     data = open_log(log, mapping=mapping)
+    if rate is None:
+        from .scenarios import scenarios
+
+        known = scenarios().get(str(data.metadata.get("scenario", "")))
+        rate = known.rate_hz if known is not None else 100.0
     result = run_open_loop(data, pipe, rate_hz=rate, seed=seed)
     manifest = save_run(result, out, inputs=[log] + ([mapping] if mapping else []))
     err.print(f"wrote {out}: {len(result.outputs['intent/probs'])} ticks; manifest {manifest}", markup=False)
@@ -424,6 +440,70 @@ def train(
         pc = " ".join(f"{k} {100 * v:.1f}" for k, v in f["per_class"].items() if v is not None)
         print(f"{f['name']}: {100 * f['accuracy']:.1f} % ({pc}); best {f['best_label']}")
     print(f"wrote {out}/table43.md, {len(result['files'])} files, in {time.perf_counter() - t0:.0f} s")
+
+
+@app.command("train-policy")
+@friendly
+def train_policy_cmd(
+    model: Annotated[str, typer.Option(help="act, act_force (or act-force) or afc.")],
+    logs: Annotated[str, typer.Option(help="A directory of logs, a glob, or one log (co-transport demos).")],
+    out: Annotated[
+        Path, typer.Option(help="The model file to write (checkpoints go to checkpoints/<stem>/ beside it).")
+    ],
+    steps: Annotated[int, typer.Option(help="Optimiser steps.")] = 2000,
+    seed: Annotated[
+        int, typer.Option(help="Seed of the weights, batches and noise; the same seed, the same file.")
+    ] = 0,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue from the latest matching checkpoint.")
+    ] = False,
+    split: Annotated[
+        str, typer.Option(help="Logs to train on: train (metadata split; none counts as train) or all.")
+    ] = "train",
+    checkpoint_every: Annotated[int, typer.Option(help="Steps between checkpoints (0: none).")] = 500,
+    width: Annotated[int | None, typer.Option(help="Model width (default: the CPU configuration's).")] = None,
+    heads: Annotated[int | None, typer.Option(help="Attention heads.")] = None,
+    ff: Annotated[int | None, typer.Option(help="Feed-forward width.")] = None,
+    enc_layers: Annotated[int | None, typer.Option(help="Transformer encoder layers.")] = None,
+    dec_layers: Annotated[int | None, typer.Option(help="Transformer decoder layers.")] = None,
+    chunk: Annotated[int | None, typer.Option(help="Frames per predicted chunk (50 Hz).")] = None,
+    execute: Annotated[int | None, typer.Option(help="Frames executed per chunk before re-planning.")] = None,
+    batch: Annotated[int | None, typer.Option(help="Batch size.")] = None,
+    lr: Annotated[float | None, typer.Option(help="Learning rate (AdamW).")] = None,
+    noise: Annotated[
+        float | None, typer.Option(help="Input noise, fraction of the normalised range (< 0.03).")
+    ] = None,
+    progress: Annotated[
+        bool, typer.Option("--progress/--no-progress", help="Show the progress bar with the loss.")
+    ] = True,
+) -> None:
+    """Train an action-chunking policy (ACT, ACT_force, AFC) on co-transport logs and write its model file."""
+    from .learn.act import PolicyConfig
+    from .learn.act.train import train_policy
+
+    if split not in ("train", "all"):
+        raise ValueError(f"--split must be train or all, not {split!r}")
+    given = {"width": width, "heads": heads, "ff": ff, "enc_layers": enc_layers, "dec_layers": dec_layers}
+    given.update(chunk=chunk, execute=execute, batch=batch, lr=lr, noise=noise)
+    cfg = PolicyConfig(model.strip(), **{k: v for k, v in given.items() if v is not None})
+    r = train_policy(
+        logs,
+        cfg,
+        out,
+        steps,
+        seed,
+        resume=resume,
+        progress=progress,
+        checkpoint_every=checkpoint_every,
+        split=None if split == "all" else split,
+    )
+    if resume and r["resumed_from"] is None:
+        err.print("note: no matching checkpoint to resume from; trained from step 0", markup=False)
+    again = f" (resumed at step {r['resumed_from']})" if r["resumed_from"] is not None else ""
+    print(
+        f"wrote {out}: {cfg.model}, {r['steps']} steps{again} on {r['logs']} logs ({r['frames']} frames), "
+        f"loss {r['first_loss']:.4f} -> {r['last_loss']:.4f}, in {r['seconds']:.0f} s"
+    )
 
 
 Executor = Annotated[str, typer.Option(help="serial or dask (a LocalCluster, or --scheduler).")]

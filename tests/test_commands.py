@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 from typer.testing import CliRunner
 
 from replay.cli import app
@@ -49,6 +50,16 @@ def test_synth_rejects_unknown_scenario(tmp_path):
     known = ", ".join(scenarios())  # the message lists every registered scenario, sorted
     assert res.exit_code == 2 and f"unknown scenario 'juggling'; known: {known}" in res.output
     assert known == ", ".join(sorted(scenarios())) and "reaching" in known
+
+
+def test_synth_help_names_every_scenario():
+    from replay.scenarios import scenarios
+
+    res = runner.invoke(app, ["synth", "--help"], terminal_width=200)
+    assert res.exit_code == 0
+    text = " ".join(res.output.split())
+    missing = [name for name in scenarios() if name not in text]
+    assert not missing, f"`replay synth --help` does not name {missing}"
 
 
 def test_pipelines_lists_inputs_and_parameters():
@@ -115,3 +126,19 @@ def test_run_passes_pipeline_parameters(tmp_path):
     res = runner.invoke(app, [*args, str(tmp_path / "bad"), "-P", "nope=1"])
     assert res.exit_code == 2 and "has no parameter 'nope'" in res.output
     assert not (tmp_path / "bad").exists()
+
+
+def test_run_ticks_at_the_scenarios_control_rate_by_default(tmp_path):
+    from replay.readers.writers import write_log
+    from replay.run import load_run
+    from replay.scenarios.comanipulation import CONTROL_HZ, synthesize
+
+    write_log(synthesize(1, 1, seed=0), tmp_path / "trial.mcap", "mcap")
+    res = runner.invoke(
+        app, ["run", str(tmp_path / "trial.mcap"), "-p", "comanip-passive", "--out", str(tmp_path / "r")]
+    )
+    assert res.exit_code == 0, res.output
+    run = load_run(tmp_path / "r")
+    assert run.config.rate_hz == CONTROL_HZ == 125.0
+    t = run.outputs["command/twist"].t_ns
+    assert set(np.diff(t).tolist()) == {8_000_000}  # 125 Hz ticks, not the generic 100 Hz

@@ -39,7 +39,7 @@ def register(name: str, inputs: tuple[str, ...], summary: str):
 
 
 def _load_builtin() -> None:
-    from . import assembly, baselines, comanipulation, dnf_pipelines  # noqa: F401 - they register on import
+    from . import act_pipelines, assembly, baselines, comanipulation, dnf_pipelines  # noqa: F401 - they register on import
 
 
 def pipelines() -> dict[str, Entry]:
