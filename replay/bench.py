@@ -213,6 +213,7 @@ def run_benchmarks(
     comanipulation: bool = True,
     assembly: bool = True,
     pick_and_place: bool = True,
+    cotransport: bool = True,
 ) -> dict[str, Any]:
     """Every benchmark section, as the JSON ``replay bench --json`` prints."""
     from . import __version__
@@ -254,6 +255,12 @@ def run_benchmarks(
             if progress:
                 print("pick-and-place DNF benchmark", file=sys.stderr)
             result["pick_and_place"] = pick_and_place_benchmark(progress=progress)
+        if cotransport:
+            from .bench_cotransport import cotransport_benchmark
+
+            if progress:
+                print("co-transport benchmark (chunk latency, closed loop)", file=sys.stderr)
+            result["cotransport"] = cotransport_benchmark(work / "cotransport", progress=progress)
         if memory_hours > 0:
             if progress:
                 print("memory benchmark", file=sys.stderr)
@@ -300,6 +307,10 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         from .bench_pick_and_place import summary_lines as pick_lines
 
         lines += pick_lines(result["pick_and_place"])
+    if "cotransport" in result:
+        from .bench_cotransport import summary_lines as cotransport_lines
+
+        lines += cotransport_lines(result["cotransport"])
     if "memory" in result:
         m = result["memory"]
         lines += [

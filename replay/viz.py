@@ -8,7 +8,8 @@ Entity layout of ``log_to_rrd``:
 - ``world/<pose stream>``: ``Transform3D`` per sample (x y z, quaternion xyzw) and static axes,
   for every stream with the canonical pose columns (``world/object/pose``, ``world/hand/pose``...).
 - ``world/<wrench stream>``: ``Arrows3D``, the force at ``FORCE_SCALE`` m per N, drawn from the
-  position of the stream's pose (``human/wrench``: ``hand/pose`` else ``object/pose``;
+  position of the stream's pose (``human/wrench``: ``hand/pose`` else ``object/pose`` else the
+  grasp ``robot/ee_pose``;
   ``robot/wrench``: ``robot/ee_pose`` else ``object/pose``; else the origin). The force is drawn
   with its components as logged (sensor frame taken as world-aligned).
 - ``world/robot/ee``: end-effector ``Transform3D`` from forward kinematics of ``robot/joints``, when
@@ -36,6 +37,8 @@ With a ``Run`` (its ``outputs`` log), in addition:
   the container, the collision spheres, targets and collisions (``replay.viz_pick_and_place``).
 - assembly logs and runs: workpieces coloured by constraint state, the belief as bars, the robot's
   goal (``replay.viz_assembly``).
+- co-transport runs of the chunking policies: the predicted chunk as a line ahead of the end
+  effector at each re-plan, the predicted future force (``replay.viz_cotransport``).
 - co-manipulation runs: ``world/run/goal``, the robot's goal (``command/target``) as a red
   wireframe box of the box's size; ``patterns/predicted``: ``TextLog`` of ``debug/pattern``'s changes.
 """
@@ -67,7 +70,7 @@ MAX_SERIES_COLUMNS = 16
 ROBOTS = ("panda", "ur5", "kinova")
 #: where each wrench is applied: the first of these pose streams the log has
 WRENCH_ORIGINS = {
-    "human/wrench": ("hand/pose", "object/pose"),
+    "human/wrench": ("hand/pose", "object/pose", "robot/ee_pose"),  # last: co-transport's grasp
     "robot/wrench": ("robot/ee_pose", "object/pose"),
 }
 #: the studies' colours: the human's force blue, the robot's red
@@ -324,6 +327,9 @@ def log_to_rrd(
     from .viz_assembly import send_assembly
 
     send_assembly(rec, log, run)  # workpieces by constraint state, belief bars, robot goal (issue #7)
+    from .viz_cotransport import send_cotransport
+
+    send_cotransport(rec, log, run)  # the predicted chunk, future force, predicted vs measured (issue #8)
     rec.flush()
     rec.disconnect()  # closes the file
     return path
@@ -353,6 +359,9 @@ def blueprint_for(log: Log, run: Run | None = None) -> rrb.Blueprint:
     from .viz_assembly import views as assembly_views
 
     plots += assembly_views(log, run)
+    from .viz_cotransport import views as cotransport_views
+
+    plots += cotransport_views(log, run)
     text = rrb.TextLogView(
         origin="/", contents=["/events", "/labels/**", "/run/events"], name="events & labels"
     )

@@ -14,7 +14,8 @@ from .registry import metric
 def true_goal(run: Run) -> tuple[str | None, int | None]:
     """The person's final goal and when it was chosen: the last ``target``/``change_of_mind``
     event, else the first object the human took (chosen at the run's start)."""
-    chosen = [e for e in run.world.events if e.kind in ("target", "change_of_mind")]
+    # events naming an object only: co-transport's ``target`` events name a spot (index, x, y)
+    chosen = [e for e in run.world.events if e.kind in ("target", "change_of_mind") and "object" in e.data]
     if chosen:
         return str(chosen[-1].data["object"]), chosen[-1].t_ns
     taken = [e for e in run.world.events if e.kind == "taken" and e.data.get("by") == "human"]

@@ -55,7 +55,7 @@ def metric(name: str, unit: str, family: str, lower_is_better: bool) -> Callable
 
 def metrics(family: str | None = None) -> dict[str, Metric]:
     """Every registered metric (the built-in families are imported on first use)."""
-    from . import assembly, comanipulation, generic, intent, pick_and_place  # noqa: F401 - register on import
+    from . import assembly, comanipulation, cotransport, generic, intent, pick_and_place  # noqa: F401 - on import
 
     return {k: m for k, m in sorted(_METRICS.items()) if family is None or m.family == family}
 

@@ -202,6 +202,10 @@ def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
     if training.is_file():
         body = [ln for ln in training.read_text().splitlines() if not ln.startswith("# ")]
         out.append(["", "## Training: the interaction-pattern classifiers", "", *body])
+    open_loop = d / "train" / "openloop.md"  # the co-transport preset's policies (issue #8)
+    if open_loop.is_file():
+        body = [ln for ln in open_loop.read_text().splitlines() if not ln.startswith("# ")]
+        out.append(["", "## Open loop on the held-out demonstrations", "", *body])
     if design.get("findings"):
         checked = findings.check_all(design["findings"], summary)
         (d / "findings.json").write_text(json.dumps(checked, indent=2, sort_keys=True) + "\n")

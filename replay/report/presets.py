@@ -46,6 +46,8 @@ class Preset:
     notes: tuple[str, ...] = ()
     #: a linear mixed model over several metrics (``replay.report.mixed``), e.g. idle time by agent
     mixed_model: dict = field(default_factory=dict)
+    #: the number of the first compared trial (co-transport's plans are 101.., apart from its demos)
+    first_trial: int = 1
 
 
 COMANIP_MODES = ("comanip-ml", "comanip-rb", "comanip-passive", "comanip-unyielding")
@@ -53,6 +55,9 @@ COMANIP_SOURCE = "the co-manipulation study's test phase (20 participants)"
 VOTE = 10  # the voting buffer of the classifying modes: 10 predictions (80 ms at 125 Hz)
 ASSEMBLY = ("assembly-hindsight", "assembly-fixed-sequence")
 ASSEMBLY_SOURCE = "the assembly study's Table 2 (15 participants)"
+
+COTRANSPORT = ("act", "act-force", "afc")
+COTRANSPORT_SOURCE = "the force-aware action-chunking study's closed-loop evaluation"
 
 PICK = ("dnf-anticipatory", "dnf-non-anticipatory")
 PICK_SOURCE = "the pick-and-place study (10 participants, 20 trials per condition)"
@@ -118,6 +123,67 @@ PRESETS: dict[str, Preset] = {
                 "(section below); the study found no significant difference in idle time.",
                 "The DNF parameters are the paper's Table 1 (pipeline parameter preset=paper); "
                 "preset=reference-code gives the published implementation's values.",
+            ),
+        ),
+        Preset(
+            "cotransport",
+            "force-aware action chunking on co-transport: ACT, ACT_force and AFC trained on 4 synthetic "
+            "participants x 25 demonstrations (8:2 split), open loop on the held-out ones, then closed "
+            "loop with the human model over 4 x 18 trials each (issue #8)",
+            "cotransport",
+            participants=4,
+            trials=18,
+            pipelines=COTRANSPORT,
+            closed_loop=True,
+            condition="plan",  # each trial's plan; the scenario numbers them 101..118 (never a demo's)
+            train="cotransport",
+            train_participants=4,
+            train_trials=25,
+            first_trial=101,
+            analysis="auto",
+            references=tuple(
+                {"metric": "ct_collab_ratio", "pipeline": p, "published": v, "source": COTRANSPORT_SOURCE}
+                for p, v in zip(COTRANSPORT, (62.76, 64.32, 75.43), strict=True)
+            ),
+            findings=(
+                {
+                    "claim": "AFC has the highest collaborative time ratio",
+                    "metric": "ct_collab_ratio",
+                    "pipeline": "afc",
+                    "rank": "highest",
+                    "source": COTRANSPORT_SOURCE,
+                },
+                {
+                    "claim": "ACT_force's collaborative time ratio is above ACT's",
+                    "metric": "ct_collab_ratio",
+                    "pipeline": "act-force",
+                    "above": "act",
+                    "source": COTRANSPORT_SOURCE,
+                },
+                {
+                    "claim": "ACT has the lowest collaborative time ratio",
+                    "metric": "ct_collab_ratio",
+                    "pipeline": "act",
+                    "rank": "lowest",
+                    "source": COTRANSPORT_SOURCE,
+                },
+            ),
+            notes=(
+                "Training: the three models are trained with the same seed and the same number of steps "
+                "on the train split of the demonstrations (every trial with trial % 5 == 0 held out); the "
+                "open-loop section below compares their instantaneous position error on the held-out "
+                "demonstrations with the study's (AFC 0.0103 m, ACT_force 0.0181 m, ACT 0.0187 m).",
+                "Closed loop: each participant's 18 trial plans are re-simulated with each model driving "
+                "the robot's reference (predict 50 frames, execute 10, re-plan) while the human model "
+                "guides the object by force; the collaborative time ratio is the share of pushing ticks "
+                "(|F_xy| > 1 N) at which the object moves faster than 0.01 m/s within 90 degrees of the "
+                "force.",
+                "What is reproduced is an ordering, not the study's numbers: the participants are four "
+                "synthetic force styles, the models a CPU configuration (width 64) trained for minutes, "
+                "not the study's width-512 models; the findings below and the checks in the open-loop "
+                "section say which orderings hold here.",
+                "Chunk inference latency is wall-clock time and lies in `replay bench`'s co-transport "
+                "section, never in these result files.",
             ),
         ),
         Preset(
@@ -256,11 +322,19 @@ PRESETS: dict[str, Preset] = {
 
 
 def write_trials(
-    scenario: str, participants: int, trials: int, folder: Path, condition: str = "", seed: int = 0
+    scenario: str,
+    participants: int,
+    trials: int,
+    folder: Path,
+    condition: str = "",
+    seed: int = 0,
+    first: int = 1,
 ) -> list[Path]:
-    """Synthesise every (participant, trial) of ``scenario`` into ``folder`` as ``<log_id>.mcap``."""
+    """Synthesise every (participant, trial) of ``scenario`` into ``folder`` as ``<log_id>.mcap``;
+    trials are numbered from ``first``."""
     paths = []
-    for log in synthesize_logs(scenario, participants, trials, seed=seed, condition=condition):
+    logs = synthesize_logs(scenario, participants, trials, seed=seed, condition=condition, first_trial=first)
+    for log in logs:
         paths.append(folder / f"{log.metadata['log_id']}.mcap")
         write_log(log, paths[-1], "mcap")
     return paths
@@ -322,7 +396,7 @@ def run_preset(
         trained, design_extra = TRAINING[preset.train](out / "train", tp, tt, progress)
         for pipe, extra in trained.items():
             params.setdefault(pipe, {}).update(extra)
-    logs = write_trials(preset.scenario, n_p, n_t, out / "logs", preset.condition)
+    logs = write_trials(preset.scenario, n_p, n_t, out / "logs", preset.condition, first=preset.first_trial)
     shrunk = (n_p, n_t) != (preset.participants, preset.trials)
     design = {
         "preset": name,

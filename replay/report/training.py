@@ -12,6 +12,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from .training_cotransport import train_cotransport  # the co-transport policies (issue #8)
+
 Step = Callable[[Path, int, int, bool], tuple[dict[str, dict[str, Any]], dict[str, Any]]]
 
 
@@ -49,4 +51,4 @@ def train_comanipulation(
     return params, design
 
 
-TRAINING: dict[str, Step] = {"comanipulation": train_comanipulation}
+TRAINING: dict[str, Step] = {"comanipulation": train_comanipulation, "cotransport": train_cotransport}

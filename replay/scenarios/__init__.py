@@ -69,16 +69,22 @@ def scenarios() -> dict[str, Scenario]:
 
 
 def synthesize_logs(
-    name: str, participants: int = 1, trials: int = 1, seed: int = 0, condition: str = ""
+    name: str,
+    participants: int = 1,
+    trials: int = 1,
+    seed: int = 0,
+    condition: str = "",
+    first_trial: int = 1,
 ) -> Iterator[Log]:
-    """Every (participant, trial) log of scenario ``name``, participants numbered from 1."""
+    """Every (participant, trial) log of scenario ``name``, participants numbered from 1 and
+    trials from ``first_trial``."""
     known = scenarios()
     if name not in known:
         raise ValueError(f"unknown scenario {name!r}; known: {', '.join(known)}")
     if participants < 1 or trials < 1:
         raise ValueError("--participants and --trials must be at least 1")
     for p in range(1, participants + 1):
-        for t in range(1, trials + 1):
+        for t in range(first_trial, first_trial + trials):
             yield known[name].synthesize(participant=p, trial=t, seed=seed, condition=condition)
 
 
