@@ -330,7 +330,10 @@ def test_the_command_prints_its_url_and_stops_on_ctrl_c(logs, tmp_path):
         with urllib.request.urlopen(url + "api/logs", timeout=10) as r:
             assert json.loads(r.read())["annotator"] == "alice"
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=10) == 0 and "stopped" in proc.stderr.read()
+        # communicate drains both pipes while waiting (a child blocked on a full pipe never exits);
+        # 60 s of slack for a loaded CI machine, where 10 s once ran out
+        _, stderr = proc.communicate(timeout=60)
+        assert proc.returncode == 0 and "stopped" in stderr, stderr
     finally:
         if proc.poll() is None:
             proc.kill()
