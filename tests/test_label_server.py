@@ -322,7 +322,15 @@ def test_the_command_prints_its_url_and_stops_on_ctrl_c(logs, tmp_path):
     paths, _ = logs
     cmd = [sys.executable, "-m", "replay", "label", "serve", *map(str, paths), "--labels", str(tmp_path)]
     cmd += ["--annotator", "alice", "--port", "0", "--stream", "human/wrench:fz"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a shell's background job ignores SIGINT, and a child inherits that: give the server the
+    # default disposition, as an interactive terminal would, whatever ran the tests
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         line = proc.stdout.readline()
         assert "labelling 2 log(s) as alice: open http://127.0.0.1:" in line, proc.stderr.read()
@@ -330,9 +338,8 @@ def test_the_command_prints_its_url_and_stops_on_ctrl_c(logs, tmp_path):
         with urllib.request.urlopen(url + "api/logs", timeout=10) as r:
             assert json.loads(r.read())["annotator"] == "alice"
         proc.send_signal(signal.SIGINT)
-        # communicate drains both pipes while waiting (a child blocked on a full pipe never exits);
-        # 60 s of slack for a loaded CI machine, where 10 s once ran out
-        _, stderr = proc.communicate(timeout=60)
+        # communicate drains both pipes while waiting (a child blocked on a full pipe never exits)
+        _, stderr = proc.communicate(timeout=10)
         assert proc.returncode == 0 and "stopped" in stderr, stderr
     finally:
         if proc.poll() is None:
