@@ -59,8 +59,7 @@ def chunk_latency(model_file: str, predictions: int = 100, warmup: int = 5) -> d
     import numpy as np
 
     from .learn.act.data import frames_from_log
-    from .learn.act.model_file import load_policy
-    from .pipelines.act_pipelines import one_thread
+    from .learn.act.model_file import load_policy, one_thread
     from .scenarios.cotransport import synthesize
 
     policy = load_policy(model_file)

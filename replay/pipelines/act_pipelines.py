@@ -61,13 +61,6 @@ def load_cached(path: str | Path, kind: str):
     return _POLICIES[key]
 
 
-def one_thread():
-    """torch on one thread for the duration (see ``replay.learn.act.model_file.one_thread``)."""
-    from ..learn.act.model_file import one_thread as _one_thread
-
-    return _one_thread()
-
-
 class NoBelief:
     """These policies keep no separate belief: the chunk is the controller's."""
 

@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from ..log import Log
+
 SEED = 0
 #: training steps per model for the full preset. Budget (issue #8): the three trainings together
 #: within 30 min on two cores. Measured per step (batch 32, CPU configuration): ACT 24, ACT_force
@@ -75,7 +77,7 @@ def hold_errors(run) -> np.ndarray:
     (every ``execute`` ticks from the policy's first target) the chunk is the log's
     ``robot/ee_pose`` there, held for the executed frames; target(t_i) is compared with the pose
     at t_{i+1} like the policy's, on the same ticks of ``run``."""
-    from ..log import Log, Stream
+    from ..log import Stream
     from ..metrics.cotransport import position_errors
     from ..metrics.signals import held_at, positions
     from ..run import Run
@@ -115,10 +117,11 @@ def _summary(per_demo: list[np.ndarray]) -> dict[str, float]:
 
 
 def evaluate_open_loop(
-    test_logs: list[Path], models: dict[str, str], progress: bool = False
+    test_logs: list[Path | Log], models: dict[str, str], progress: bool = False
 ) -> dict[str, Any]:
-    """Every test log replayed open loop through each pipeline of ``models`` (pipeline -> model
-    file); the pooled errors per pipeline and for holding the current position, and per demo."""
+    """Every test log (a path or a read ``Log``) replayed open loop through each pipeline of
+    ``models`` (pipeline -> model file); the pooled errors per pipeline and for the constant
+    chunk, and per demo."""
     from ..engine import run_open_loop
     from ..learn.act.data import CONTROL_HZ
     from ..pipelines import make_pipeline
@@ -127,8 +130,9 @@ def evaluate_open_loop(
     errors: dict[str, list[np.ndarray]] = {name: [] for name in [*models, HOLD]}
     demos = []
     for path in test_logs:
-        log = open_log(path)
-        row: dict[str, Any] = {"log_id": str(log.metadata.get("log_id", Path(path).stem))}
+        log = path if isinstance(path, Log) else open_log(path)
+        name = "" if isinstance(path, Log) else Path(path).stem
+        row: dict[str, Any] = {"log_id": str(log.metadata.get("log_id", name))}
         for name, model in models.items():
             run = run_open_loop(log, make_pipeline(name, model=model), rate_hz=CONTROL_HZ, seed=SEED)
             e = _errors(run)
@@ -264,9 +268,10 @@ def train_cotransport(
 
     steps, overrides = steps_and_config()
     paths = write_trials("cotransport", participants, trials, out / "logs", CONDITION)
-    split = {p: str(open_log(p).metadata.get("split", "train")) for p in paths}
-    train = [p for p in paths if split[p] == "train"]
-    test = [p for p in paths if split[p] == "test"]
+    # read once: the three trainings and the open-loop evaluation share them
+    logs = [open_log(p) for p in paths]
+    train = [g for g in logs if str(g.metadata.get("split", "train")) == "train"]
+    test = [g for g in logs if str(g.metadata.get("split", "train")) == "test"]
     if not train:
         raise ValueError(
             f"no train-split demonstrations among {len(paths)} (participants {participants}, trials {trials})"
