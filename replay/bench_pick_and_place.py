@@ -23,7 +23,7 @@ import numpy as np
 
 
 def _stimuli(n_logs: int, steps: int, dt_ms: float) -> np.ndarray:
-    """(n_logs, steps, 4, N) inputs from synthesised trials (hand path held after a trial's end)."""
+    """(steps, 4, n_logs, N) inputs from synthesised trials (hand path held after a trial's end)."""
     from .pipelines import dnf
     from .pipelines.dnf_pipelines import PRESENT_M, field_position_cm
     from .scenarios.pick_and_place import OBJECTS, synthesize
@@ -31,7 +31,7 @@ def _stimuli(n_logs: int, steps: int, dt_ms: float) -> np.ndarray:
     homes = np.array([OBJECTS[k] for k in sorted(OBJECTS)])
     slots = field_position_cm(homes[:, 1])
     params = dnf.PRESETS["paper"]
-    out = np.zeros((n_logs, steps, len(dnf.FIELDS), dnf.N_SAMPLES))
+    out = np.zeros((steps, len(dnf.FIELDS), n_logs, dnf.N_SAMPLES))
     for i in range(n_logs):
         log = synthesize(participant=1 + i % 10, trial=1 + i // 10, seed=0, ik=False)
         t = log.start_ns + (np.arange(steps) * dt_ms * 1e6).astype(np.int64)
@@ -42,8 +42,8 @@ def _stimuli(n_logs: int, steps: int, dt_ms: float) -> np.ndarray:
             s = log[f"objects/{k}/pose"]
             pos = s.values[np.clip(np.searchsorted(s.t_ns, t, side="right") - 1, 0, None), :3]
             present[:, j] = np.linalg.norm(pos - homes[j], axis=1) < PRESENT_M
-        out[i, :, 0] = dnf.hand_stimulus(hand, float(homes[:, 0].mean()), float(homes[:, 2].mean()))
-        out[i, :, 1] = dnf.object_stimulus(present, slots, params)
+        out[:, 0, i] = dnf.hand_stimulus(hand, float(homes[:, 0].mean()), float(homes[:, 2].mean()))
+        out[:, 1, i] = dnf.object_stimulus(present, slots, params)
     return out
 
 
@@ -70,18 +70,18 @@ def _benchmark(seconds: float, trials: int, repeats: int, dt_ms: float, progress
     for r in range(repeats):
         say(f"  single trial {r + 1}/{repeats}")
         arch = dnf.Architecture(params, (0,), True, dt_ms)
-        state, stim = arch.reset(), base[:1]
+        state, stim = arch.reset(), base[:, :, :1]
         t0 = time.perf_counter()
         for k in range(steps):
-            state = arch.step(state, stim[:, k])
+            state = arch.step(state, stim[k])
         single.append(seconds / (time.perf_counter() - t0))
         say(f"  batch of {trials} trials {r + 1}/{repeats}")
         arch = dnf.Architecture(params, tuple(range(trials)), True, dt_ms)
-        pick = np.arange(trials) % len(base)
+        pick = np.arange(trials) % base.shape[2]
         state = arch.reset()
         t0 = time.perf_counter()
         for k in range(steps):
-            state = arch.step(state, base[pick, k])
+            state = arch.step(state, base[k][:, pick])
         batch.append(trials * seconds / (time.perf_counter() - t0))
     s, b = statistics.median(single), statistics.median(batch)
     return {

@@ -1,5 +1,5 @@
 """Dynamic Neural Fields: Amari fields, kernels, the two parameter presets and the four-field
-architecture of the pick-and-place study (issue #6), with a leading batch-of-trials axis.
+architecture of the pick-and-place study (issue #6), batched over trials (arrays (4, B, N)).
 
 Each field obeys Amari's equation, integrated by forward Euler (Euler–Maruyama for the noise):
 
@@ -38,6 +38,11 @@ Batch and single trial give bitwise-equal results: each trial has its own noise 
 elementwise operation acts on each trial's row alone, and the convolutions (one matrix product per
 source field, all its targets at once) are computed exactly on a fixed-point grid (``quantise``),
 so that BLAS's batch-dependent summation order cannot change a bit.
+
+Layout: arrays are field-major, (4, B, N), so that one field of the whole batch is one contiguous
+block (a strided (B, N) slice of a (B, 4, N) array made every per-field operation several times
+slower). A batch computes the output only where some trial is above rest (``_rest``); that is a
+per-element saving, where a single trial's cost is the number of numpy calls.
 """
 
 from __future__ import annotations
@@ -174,6 +179,11 @@ def sigmoid(u: np.ndarray, beta: float, theta: float, out: np.ndarray | None = N
 QUANT_BITS = 20
 _Q = float(2**QUANT_BITS)
 
+#: from this many trials on, a step computes the output only of the samples some trial has above
+#: rest (per source field) instead of one sigmoid over all four fields: fewer operations per trial,
+#: more numpy calls per step. Both give the same bits (elementwise), so either may serve any batch.
+SPARSE_OUTPUT_MIN_TRIALS = 8
+
 
 def quantise(x: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(x, dtype=np.float64) * _Q) / _Q
@@ -189,13 +199,31 @@ def coupling_matrix(c: Coupling) -> np.ndarray:
     return quantise(m)
 
 
+def _quantised_output(u: np.ndarray, beta: float, theta: float, out: np.ndarray) -> np.ndarray:
+    """2**QUANT_BITS · g(u) rounded to an integer, into ``out`` (which may be ``u``).
+
+    The same bits as ``rint(sigmoid(u) · 2**20)``: dividing 2**20 by 1 + exp(·) rounds like
+    taking the reciprocal and scaling it by a power of two."""
+    if theta:
+        np.subtract(u, theta, out=out)
+        np.multiply(out, -beta, out=out)
+    else:
+        np.multiply(u, -beta, out=out)
+    np.exp(out, out=out)
+    np.add(out, 1.0, out=out)
+    np.divide(_Q, out, out=out)
+    return np.rint(out, out=out)
+
+
 @dataclass
 class _Source:
-    """The couplings reading one field's output, as one matrix with a block per target."""
+    """The couplings reading one field's output: one (N, N) block per target field."""
 
     index: int
     targets: tuple[int, ...]
-    matrix: np.ndarray  # (N, n_targets * N)
+    #: (n_targets, N, N): the coupling matrices divided by 2**20, so that the integer outputs of
+    #: ``_quantised_output`` times these give the inputs exactly (a power-of-two scaling)
+    matrices: np.ndarray
 
 
 def _sources(params: DnfParams) -> list[_Source]:
@@ -212,7 +240,7 @@ def _sources(params: DnfParams) -> list[_Source]:
                 targets.append(ti)
                 blocks.append(coupling_matrix(c))
         if blocks:
-            out.append(_Source(si, tuple(targets), np.ascontiguousarray(np.concatenate(blocks, axis=1))))
+            out.append(_Source(si, tuple(targets), np.ascontiguousarray(np.stack(blocks) / _Q)))
     return out
 
 
@@ -230,15 +258,18 @@ def noise_table() -> np.ndarray:
 
 
 @functools.cache
-def noise_rows() -> np.ndarray:
-    """Every stretch of ``_PER_STEP`` table entries (wrapping at the end), as rows of a view."""
-    t = noise_table()
-    return np.lib.stride_tricks.sliding_window_view(np.concatenate([t, t[:_PER_STEP]]), _PER_STEP)
+def noise_rows(scale: float = 1.0) -> np.ndarray:
+    """Every stretch of ``N_SAMPLES`` table entries (wrapping at the end) times ``scale``, as rows
+    of a view: one field's noise of one step. The scaling is done once here, not every step."""
+    t = noise_table() * scale
+    return np.lib.stride_tricks.sliding_window_view(np.concatenate([t, t[:_PER_STEP]]), N_SAMPLES)
 
 
 @dataclass
 class FieldState:
-    """Activations ``u`` (B, 4, N) in ``FIELDS`` order and the step count (a value; copy to branch)."""
+    """Activations ``u`` (4, B, N), field-major: ``u[f]`` holds field ``FIELDS[f]`` of every trial,
+    contiguous (one numpy operation per field covers the whole batch); and the step count. A value:
+    ``step`` returns a new one, copy to branch."""
 
     u: np.ndarray
     steps: int = 0
@@ -269,13 +300,20 @@ class Architecture:
         p = self.params if self.anticipatory else self.params.without("asl", "ael")
         self.active = p
         self._sources = _sources(p)
-        self._index = {f: i for i, f in enumerate(FIELDS)}
+        # each target's contributions (source, block) in source order, for the sums of its inputs
+        self._into: dict[int, list[tuple[int, int]]] = {}
+        for k, s in enumerate(self._sources):
+            for j, ti in enumerate(s.targets):
+                self._into.setdefault(ti, []).append((k, j))
+        # u at or below this gives an output of exactly 0 on the grid (2**20 / (1 + e**15.5) < 0.5)
+        self._rest = p.theta - 15.5 / p.beta if p.beta > 0 else -np.inf
+        self._noise_scale = p.q / np.sqrt(self.dt_ms)
         self._rngs = [np.random.default_rng([int(s), 0xD9F]) for s in self.seeds]
         self._noise = np.zeros((len(self.seeds), self.noise_block, len(FIELDS), N_SAMPLES))
         self._offsets = np.array([int(g.integers(NOISE_TABLE_SIZE)) for g in self._rngs], dtype=np.int64)
+        self._field_offsets = (np.arange(len(FIELDS)) * N_SAMPLES)[:, None]
         self._noise_at = 0 if self.noise_table else self.noise_block
-        self._scratch: tuple[np.ndarray, ...] | None = None
-        self._conv: list[np.ndarray] = []
+        self._scratch: tuple | None = None
 
     @property
     def trials(self) -> int:
@@ -285,73 +323,81 @@ class Architecture:
         self._rngs = [np.random.default_rng([int(s), 0xD9F]) for s in self.seeds]
         self._offsets = np.array([int(g.integers(NOISE_TABLE_SIZE)) for g in self._rngs], dtype=np.int64)
         self._noise_at = 0 if self.noise_table else self.noise_block
-        return FieldState(np.full((self.trials, len(FIELDS), N_SAMPLES), self.params.h))
+        return FieldState(np.full((len(FIELDS), self.trials, N_SAMPLES), self.params.h))
 
-    def _draw(self) -> np.ndarray:
+    def _add_noise(self, drive: np.ndarray, tmp: np.ndarray) -> None:
+        """drive += (q/√Δt)·ξ, ξ (4, B, N) this step's draws of every trial."""
         if self.noise_table:
             # each trial reads its own stretch of the shared table, from its own random offset
             start = (self._offsets + self._noise_at * _PER_STEP) % NOISE_TABLE_SIZE
             self._noise_at += 1
-            return noise_rows()[start].reshape(-1, len(FIELDS), N_SAMPLES)
+            drive += noise_rows(self._noise_scale)[start + self._field_offsets]
+            return
         if self._noise_at >= self.noise_block:
             for i, g in enumerate(self._rngs):
                 g.standard_normal(out=self._noise[i])
             self._noise_at = 0
-        xi = self._noise[:, self._noise_at]
+        xi = self._noise[:, self._noise_at].transpose(1, 0, 2)
         self._noise_at += 1
-        return xi
+        drive += np.multiply(xi, self._noise_scale, out=tmp)
 
-    def _work(self, b: int) -> tuple[np.ndarray, ...]:
+    def _work(self, b: int) -> tuple:
         # preallocated scratch arrays: large temporaries cost more (allocation, page faults) than
         # the arithmetic on them
-        if self._scratch is None or self._scratch[0].shape[0] != b:
-            shape = (b, len(FIELDS), N_SAMPLES)
-            self._scratch = (np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape))
-            self._conv = [np.empty((b, s.matrix.shape[1])) for s in self._sources]
+        if self._scratch is None or self._scratch[0].shape[1] != b:
+            shape = (len(FIELDS), b, N_SAMPLES)
+            products = [np.empty((len(s.targets), b, N_SAMPLES)) for s in self._sources]
+            self._scratch = (np.empty(shape), np.empty(shape), products, np.empty((b, N_SAMPLES)))
         return self._scratch
 
-    def interactions(self, out: np.ndarray, total: np.ndarray | None = None) -> np.ndarray:
-        """Every field's lateral and coupling input (B, 4, N) from the outputs ``out`` (B, 4, N).
+    def _add_inputs(self, u: np.ndarray, drive: np.ndarray) -> None:
+        """drive += every field's lateral and coupling input, from the outputs g(u) (4, B, N).
 
         Outputs and weights lie on a 2**-20 grid and every partial sum stays below 2**13, so each
         product and sum is exact in float64: the BLAS product gives the same bits whatever its
         summation order, hence whatever the batch size (a rounding of 1e-6 at most, far below the
-        noise)."""
-        b = out.shape[0]
-        scratch = self._work(b)
-        total = np.zeros_like(out) if total is None else total
-        total[...] = 0.0
-        q = scratch[3]
-        np.multiply(out, _Q, out=q)
-        np.rint(q, out=q)
-        np.multiply(q, 1.0 / _Q, out=q)  # exact: 1/_Q is a power of two
-        for s, conv in zip(self._sources, self._conv, strict=True):
-            src = q[:, s.index]
-            # samples far below threshold have an output of exactly 0 on the grid: leaving them out
-            # of the product changes no bit of an exact sum, and most of a field is at rest
-            live = np.flatnonzero(src.any(axis=0))
+        noise). For the same reason the products may skip samples whose output is exactly 0 in
+        every trial of the batch: most of a field is at rest."""
+        p = self.active
+        b = u.shape[1]
+        q, _, products, acc = self._work(b)
+        sparse = b >= SPARSE_OUTPUT_MIN_TRIALS
+        if sparse:
+            awake = u.max(axis=1) > self._rest  # (4, N): some trial may have a nonzero output there
+        else:
+            _quantised_output(u, p.beta, p.theta, q)
+        done = []
+        for s, prod in zip(self._sources, products, strict=True):
+            live = np.flatnonzero(awake[s.index] if sparse else q[s.index].any(axis=0))
+            done.append(live.size > 0)
             if not live.size:
                 continue
-            if live.size < N_SAMPLES // 2:
-                conv = np.matmul(src[:, live], s.matrix[live])
+            if sparse:
+                src = u[s.index][:, live]  # a copy (fancy index), computed in place
+                _quantised_output(src, p.beta, p.theta, src)
             else:
-                np.matmul(src, s.matrix, out=conv)
-            for j, ti in enumerate(s.targets):
-                total[:, ti] += conv[:, j * N_SAMPLES : (j + 1) * N_SAMPLES]
-        return total
+                src = q[s.index] if live.size > N_SAMPLES // 2 else q[s.index][:, live]
+            m = s.matrices if src.shape[1] == N_SAMPLES else s.matrices[:, live]
+            np.matmul(src, m, out=prod)  # (B, L) @ (T, L, N) -> (T, B, N)
+        for ti, blocks in self._into.items():
+            parts = [products[k][j] for k, j in blocks if done[k]]
+            if len(parts) == 1:
+                drive[ti] += parts[0]
+            elif parts:  # the exact sum of the inputs first, then one rounding into the drive
+                np.add(parts[0], parts[1], out=acc)
+                for part in parts[2:]:
+                    acc += part
+                drive[ti] += acc
 
     def step(self, state: FieldState, stimuli: np.ndarray) -> FieldState:
-        """One Euler step: ``stimuli`` (B, 4, N) are the external inputs of this step."""
+        """One Euler step: ``stimuli`` (4, B, N) are the external inputs of this step."""
         p = self.active
-        out, drive, total, _ = self._work(state.u.shape[0])
-        sigmoid(state.u, p.beta, p.theta, out=out)
-        self.interactions(out, total)
+        _, drive, _, _ = self._work(state.u.shape[1])
         np.subtract(p.h, state.u, out=drive)  # −u + h
         drive += stimuli
-        drive += total
+        self._add_inputs(state.u, drive)
         if p.q:
-            np.multiply(self._draw(), p.q / np.sqrt(self.dt_ms), out=out)
-            drive += out
+            self._add_noise(drive, self._scratch[0])
         drive *= self.dt_ms / p.tau_ms
         return FieldState(state.u + drive, state.steps + 1)
 
