@@ -6,6 +6,8 @@ world at 10 Hz), saved, their metrics computed, the statistics and the report (f
 included) written. Simulated seconds are the runs' ``task_completion_time``; the section
 reports them per wall second for the whole preset and for its closed-loop sweep alone
 (re-simulation, saving, metrics), median of ``repeats`` (target: at least 200 for the whole).
+The first repeat is also reported alone: in a fresh process it pays the imports (matplotlib,
+pingouin, statsmodels, scipy.signal: about 2.5 s here) that a ``replay compare`` command pays.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ TARGET_X = 200.0
 
 
 def assembly_benchmark(
-    work: Path, repeats: int = 1, participants: int | None = None, progress: bool = True
+    work: Path, repeats: int = 3, participants: int | None = None, progress: bool = True
 ) -> dict[str, Any]:
     import pandas as pd
 
@@ -44,7 +46,10 @@ def assembly_benchmark(
         "simulated_s": round(simulated, 1),
         "whole_s": round(statistics.median(whole), 2),
         "x_realtime": round(simulated / statistics.median(whole), 1),
+        "first_s": round(whole[0], 2),
+        "first_x_realtime": round(simulated / whole[0], 1),
         "target_x": TARGET_X,
+        "repeats": repeats,
         "constraint_violations": violations,
     }
     if sweep:  # always, but kept optional for the summary
@@ -73,9 +78,12 @@ def _sweep_seconds(out: Path) -> float:
 def summary_lines(a: dict[str, Any]) -> list[str]:
     lines = [
         f"assembly preset ({a['runs']} closed-loop runs, {a['simulated_s']} s simulated, report included): "
-        f"{a['whole_s']} s, x{a['x_realtime']} real time (target x{a['target_x']:.0f}); "
+        f"{a['whole_s']} s, x{a['x_realtime']} real time (target x{a['target_x']:.0f}; "
+        f"median of {a.get('repeats', 1)}); "
         f"constraint violations {a['constraint_violations']:.0f}",
     ]
+    if "first_s" in a and a.get("repeats", 1) > 1:
+        lines.append(f"  its first run alone: {a['first_s']} s, x{a['first_x_realtime']}")
     if "sweep_x_realtime" in a:
         lines.append(f"  its closed-loop sweep (re-simulation, saving, metrics): x{a['sweep_x_realtime']}")
     return lines

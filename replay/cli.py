@@ -313,6 +313,10 @@ def run(
 
     pipe = make_pipeline(pipeline, **parse_params(param or []))
     data = open_log(log, mapping=mapping)
+    from .scenarios import assembly_io
+
+    if assembly_io.is_recorded(data):  # a recorded assembly station read through its mapping
+        data = assembly_io.from_recorded(data)
     if rate is None:
         from .scenarios import scenarios
 

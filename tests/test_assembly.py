@@ -261,7 +261,7 @@ def test_the_preset_end_to_end_shrunk(tmp_path):
 def test_the_bench_section_reports_speed_and_violations(tmp_path):
     from replay.bench_assembly import assembly_benchmark, summary_lines
 
-    res = assembly_benchmark(tmp_path, participants=2, progress=False)
+    res = assembly_benchmark(tmp_path, repeats=1, participants=2, progress=False)
     assert res["runs"] == 4 and res["constraint_violations"] == 0
     assert res["x_realtime"] > 0 and res["sweep_x_realtime"] >= res["x_realtime"]
     assert "assembly preset" in summary_lines(res)[0]
@@ -387,3 +387,32 @@ def test_a_recorded_station_log_through_the_mapping(log, tmp_path):
     # without task/robot_done the robot tracks its own photos: the same goals, a tick late at most
     same = a.outputs["command/target_id"].values == b.outputs["command/target_id"].values
     assert same.mean() > 0.95
+
+
+def test_replay_run_reads_a_recorded_station_through_the_mapping_alone(log, tmp_path):
+    """``replay run --mapping`` applies ``from_recorded`` itself: the same beliefs as the
+    canonical log's, at the scenario's 10 Hz."""
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from replay.cli import app
+    from replay.readers.tabular import read_table
+    from replay.readers.writers import write_log
+
+    _write_recorded(tmp_path / "station.mcap", log)
+    write_log(log, tmp_path / "canon.mcap", "mcap")
+    mapping = Path(__file__).parent.parent / "fixtures" / "assembly_mapping.toml"
+    runner = CliRunner()
+    args = ["-p", "assembly-hindsight", "--out"]
+    rec = runner.invoke(
+        app, ["run", str(tmp_path / "station.mcap"), "--mapping", str(mapping), *args, str(tmp_path / "r")]
+    )
+    assert rec.exit_code == 0, rec.output
+    can = runner.invoke(app, ["run", str(tmp_path / "canon.mcap"), *args, str(tmp_path / "c")])
+    assert can.exit_code == 0, can.output
+    a, b = (read_table(tmp_path / d / "outputs.parquet") for d in ("r", "c"))
+    pa, pb = a["intent/probs"], b["intent/probs"]
+    assert len(pa) == len(pb) > 0
+    assert np.diff(pa.t_ns).min() == 100_000_000  # the scenario's 10 Hz, from the converted log
+    np.testing.assert_allclose(pa.values, pb.values)

@@ -222,3 +222,26 @@ def test_a_metric_that_never_varies_gets_no_figures(compared, tmp_path):
     assert "conflict_fraction-bar.png" in figs  # a varying metric keeps its three
     md = (d / "report.md").read_text()
     assert "(hand_path_length: the same value in every trial, or none; no figure)" in md
+
+
+def test_one_trial_per_participant_draws_no_distribution_beside_the_paired_figure(compared, tmp_path):
+    import shutil
+
+    d = tmp_path / "copy"
+    shutil.copytree(compared, d)
+    df = pd.read_parquet(d / "metrics.parquet")
+    # keep one trial and one seed per participant and pipeline
+    first = df.groupby("participant")["trial"].transform("min")
+    df[(df["seed"] == 0) & (df["trial"] == first)].to_parquet(d / "metrics.parquet", index=False)
+    shutil.rmtree(d / "figures")
+    build_report(d)
+    figs = {p.name for p in (d / "figures").iterdir()}
+    assert {"conflict_fraction-bar.png", "conflict_fraction-paired.png"} <= figs
+    assert not any(f.endswith("-dist.png") for f in figs)
+    md = (d / "report.md").read_text()
+    assert (
+        "(conflict_fraction: one trial per participant and pipeline; the paired figure shows every trial)"
+        in md
+    )
+    # with two trials each (the fixture), the distribution is drawn
+    assert (compared / "figures" / "conflict_fraction-dist.png").is_file()

@@ -43,7 +43,7 @@ class TypeCollector:
         if name in self.store.fielddefs or not text.strip():
             return
         try:
-            types = get_types_from_idl(text) if fmt == "idl" else get_types_from_msg(text, name)
+            types = _parse(text, name, fmt)
         except Exception as exc:  # rosbags raises several parser error types
             self.warnings.append(f"the definition of {msgtype} in the file cannot be parsed: {exc}")
             return
@@ -69,6 +69,14 @@ class TypeCollector:
         if missing:
             self.store.register(missing)
         return self.store
+
+
+@lru_cache(maxsize=512)
+def _parse(text: str, name: str, fmt: str) -> dict:
+    """A definition's types, parsed once per process: a sweep opens many files written with the
+    same schemas, and parsing them was a tenth of a short closed-loop run's time. The result is
+    shared, so callers copy before changing it (``add_msgdef`` builds a new dict)."""
+    return get_types_from_idl(text) if fmt == "idl" else get_types_from_msg(text, name)
 
 
 def _refs(fielddef: tuple) -> list[str]:

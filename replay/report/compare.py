@@ -180,11 +180,20 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
                 continue
             figures[f"{name}-bar.png"] = bar_figure(name, m)
             figures[f"{name}-paired.png"] = paired_figure(name, agg, summary["pipelines"], unit)
-            figures[f"{name}-dist.png"] = distribution_figure(name, df, summary["pipelines"])
+            if not _one_value_per_unit(df, name, unit):
+                # else the per-trial distribution holds exactly the paired figure's points
+                figures[f"{name}-dist.png"] = distribution_figure(name, df, summary["pipelines"])
     refs = _references(design, summary)
     return write_documents(
         d, design, summary, figures, refs, _questionnaire(d), _sections(d, design, summary)
     )
+
+
+def _one_value_per_unit(df: pd.DataFrame, metric: str, unit: str) -> bool:
+    """Whether ``metric`` has at most one value per unit (participant or log) and pipeline: one
+    trial each, one seed."""
+    sub = df[df["metric"] == metric]
+    return bool(sub.groupby([sub[unit].astype(str), "pipeline"]).size().max() <= 1)
 
 
 def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:

@@ -241,6 +241,10 @@ def write_documents(
                     md.append(f"![{name} {kind}](figures/{fname})")
                     b64 = base64.b64encode(figures[fname]).decode()
                     htm.append(f"<img alt='{name} {kind}' src='data:image/png;base64,{b64}'>")
+            if f"{name}-paired.png" in figures and f"{name}-dist.png" not in figures:
+                per = summary["unit"]
+                md.append(f"({name}: one trial per {per} and pipeline; the paired figure shows every trial)")
+                htm.append(f"<p>{html.escape(md[-1])}</p>")
         htm.append("</div>")
     if references:
         md += [

@@ -36,6 +36,13 @@ def _array(s: Stream) -> np.ndarray:
     return s.values[:, cols] if cols else s.values
 
 
+def is_recorded(log: Log) -> bool:
+    """Whether ``log`` holds a station's raw arrays (``task/workpieces`` as PoseArray columns),
+    which ``from_recorded`` turns into the canonical streams."""
+    wp = log.streams.get("task/workpieces")
+    return wp is not None and any(c.startswith("poses[") for c in wp.columns)
+
+
 def from_recorded(log: Log, pieces: tuple[str, ...] | None = None) -> Log:
     """``log`` with the station's arrays as canonical assembly streams (see the module docstring);
     ``pieces`` names the workpieces (default WP1, WP2, …). Streams already canonical are kept."""
