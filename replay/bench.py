@@ -138,7 +138,11 @@ else:
     log = open_log(path)
     for s in log.streams.values():
         n += len(s); total += float(np.abs(s.values).sum())
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+try:  # this process's own peak: ru_maxrss also keeps the parent's resident size at the fork
+    with open("/proc/self/status") as f:
+        peak = next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(json.dumps({"samples": n, "peak_rss_bytes": peak}))
 """
 
