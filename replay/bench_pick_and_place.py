@@ -23,7 +23,8 @@ import numpy as np
 
 
 def _stimuli(n_logs: int, steps: int, dt_ms: float) -> np.ndarray:
-    """(steps, 4, n_logs, N) inputs from synthesised trials (hand path held after a trial's end)."""
+    """(steps, 4, n_logs, N) inputs from synthesised trials (hand path held after a trial's end):
+    field-major, so that a step's (B, 4, N) stimuli are a transposed view."""
     from .pipelines import dnf
     from .pipelines.dnf_pipelines import PRESENT_M, field_position_cm
     from .scenarios.pick_and_place import OBJECTS, synthesize
@@ -70,7 +71,7 @@ def _benchmark(seconds: float, trials: int, repeats: int, dt_ms: float, progress
     for r in range(repeats):
         say(f"  single trial {r + 1}/{repeats}")
         arch = dnf.Architecture(params, (0,), True, dt_ms)
-        state, stim = arch.reset(), base[:, :, :1]
+        state, stim = arch.reset(), base[:, :, :1].transpose(0, 2, 1, 3)
         t0 = time.perf_counter()
         for k in range(steps):
             state = arch.step(state, stim[k])
@@ -81,7 +82,7 @@ def _benchmark(seconds: float, trials: int, repeats: int, dt_ms: float, progress
         state = arch.reset()
         t0 = time.perf_counter()
         for k in range(steps):
-            state = arch.step(state, base[k][:, pick])
+            state = arch.step(state, base[k][:, pick].transpose(1, 0, 2))  # (B, 4, N), field-major
         batch.append(trials * seconds / (time.perf_counter() - t0))
     s, b = statistics.median(single), statistics.median(batch)
     return {

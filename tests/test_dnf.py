@@ -16,7 +16,7 @@ X = dnf.sample_positions()
 def settle(coupling: dnf.Coupling, stimulus: np.ndarray, steps: int = 300) -> np.ndarray:
     """One field (the AOL slot) with one lateral kernel, no noise, driven to rest."""
     arch = dnf.Architecture(dnf.DnfParams("test", q=0.0, couplings=(coupling,)))
-    state, stim = arch.reset(), np.zeros((4, 1, dnf.N_SAMPLES))
+    state, stim = arch.reset(), np.zeros((1, 4, dnf.N_SAMPLES))
     stim[0, 0] = stimulus
     for _ in range(steps):
         state = arch.step(state, stim)
@@ -55,7 +55,7 @@ def test_mexican_hat_peaks_outlast_their_stimuli_only_with_enough_excitation():
     """A peak is held by its own excitation: a strong hat keeps it after the stimulus goes."""
     c = dnf.Coupling("aol", "aol", "mexican-hat", 8.0, 3.0, 3.0, 6.0)
     arch = dnf.Architecture(dnf.DnfParams("test", q=0.0, couplings=(c,)))
-    state, stim = arch.reset(), np.zeros((4, 1, dnf.N_SAMPLES))
+    state, stim = arch.reset(), np.zeros((1, 4, dnf.N_SAMPLES))
     stim[0, 0] = dnf.gauss_stimulus(np.array([10.0, 40.0]), 3.0, np.array([6.0, 6.0])).sum(axis=0)
     for _ in range(200):
         state = arch.step(state, stim)
@@ -75,32 +75,34 @@ def test_no_wrap_around_at_the_edges():
     assert m[0, 10] > 0 and m[0, 11] == 0.0  # truncated beyond 5 sigma = 10 samples
 
 
-def _drive(arch: dnf.Architecture, steps: int, hands: np.ndarray) -> np.ndarray:
-    """Fields (B, steps, 4, N) over ``steps`` with hand positions (B, steps, 3) and all objects
-    present."""
+def _drive(arch: dnf.Architecture, steps: int, hands: np.ndarray, field_major: bool = False) -> np.ndarray:
+    """Fields over ``steps`` with hand positions (B, steps, 3) and all objects present; stimuli
+    C-ordered or stored field-major."""
     state = arch.reset()
     out = []
     present = np.ones((arch.trials, 3), dtype=bool)
     for k in range(steps):
-        stim = np.zeros((4, arch.trials, dnf.N_SAMPLES))
-        stim[0] = dnf.hand_stimulus(hands[:, k], 0.0, 0.05)
-        stim[1] = dnf.object_stimulus(present, SLOTS, arch.params)
+        stim = dnf.field_major(arch.trials) if field_major else np.zeros((arch.trials, 4, dnf.N_SAMPLES))
+        stim[:, 0] = dnf.hand_stimulus(hands[:, k], 0.0, 0.05)
+        stim[:, 1] = dnf.object_stimulus(present, SLOTS, arch.params)
         state = arch.step(state, stim)
-        out.append(state.u.transpose(1, 0, 2).copy())
+        out.append(state.u.copy())
     return np.stack(out, axis=1)
 
 
 @pytest.mark.parametrize("noise_table", [True, False])
 @pytest.mark.parametrize("preset", sorted(dnf.PRESETS))
 def test_batch_equals_single_trial_bitwise(preset, noise_table):
-    # 12 trials: the batch computes outputs only where a trial is awake, the single trial over
-    # the whole field (dnf.SPARSE_OUTPUT_MIN_TRIALS), so this also checks the two ways agree
+    # 12 trials: the batch computes outputs only where a trial is awake, a single trial over the
+    # whole field (dnf.SPARSE_OUTPUT_MIN_TRIALS), and the batch's stimuli are field-major where the
+    # single trials' are C-ordered: the same bits all the same
     assert dnf.SPARSE_OUTPUT_MIN_TRIALS <= 12
     rng = np.random.default_rng(1)
     b, steps = 12, 120
     hands = np.cumsum(rng.normal(0, 0.01, (b, steps, 3)), axis=1) + np.array([-0.3, 0.0, 0.1])
     seeds = tuple(range(10, 10 + b))
-    batch = _drive(dnf.Architecture(dnf.PRESETS[preset], seeds, noise_table=noise_table), steps, hands)
+    arch = dnf.Architecture(dnf.PRESETS[preset], seeds, noise_table=noise_table)
+    batch = _drive(arch, steps, hands, field_major=True)
     for i, s in enumerate(seeds):
         arch = dnf.Architecture(dnf.PRESETS[preset], (s,), noise_table=noise_table)
         alone = _drive(arch, steps, hands[i : i + 1])

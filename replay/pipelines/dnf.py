@@ -1,5 +1,5 @@
 """Dynamic Neural Fields: Amari fields, kernels, the two parameter presets and the four-field
-architecture of the pick-and-place study (issue #6), batched over trials (arrays (4, B, N)).
+architecture of the pick-and-place study (issue #6), with a leading batch-of-trials axis.
 
 Each field obeys Amari's equation, integrated by forward Euler (Euler–Maruyama for the noise):
 
@@ -39,10 +39,12 @@ elementwise operation acts on each trial's row alone, and the convolutions (one 
 source field, all its targets at once) are computed exactly on a fixed-point grid (``quantise``),
 so that BLAS's batch-dependent summation order cannot change a bit.
 
-Layout: arrays are field-major, (4, B, N), so that one field of the whole batch is one contiguous
-block (a strided (B, N) slice of a (B, 4, N) array made every per-field operation several times
-slower). A batch computes the output only where some trial is above rest (``_rest``); that is a
-per-element saving, where a single trial's cost is the number of numpy calls.
+Layout: states and stimuli are (B, 4, N), trial axis first, but stored field-major: ``u`` is the
+transposed view of a (4, B, N) block, so that one field of the whole batch is contiguous (a
+strided (B, N) slice of a C-ordered (B, 4, N) array made every per-field operation several times
+slower). Stimuli are best built the same way (``field_major``); any (B, 4, N) array works. A batch
+computes the output only where some trial is above rest (``_rest``); that is a per-element saving,
+where a single trial's cost is the number of numpy calls.
 """
 
 from __future__ import annotations
@@ -265,17 +267,22 @@ def noise_rows(scale: float = 1.0) -> np.ndarray:
     return np.lib.stride_tricks.sliding_window_view(np.concatenate([t, t[:_PER_STEP]]), N_SAMPLES)
 
 
+def field_major(trials: int) -> np.ndarray:
+    """A zeroed (B, 4, N) array stored field-major (the transposed view of a (4, B, N) block), the
+    layout ``Architecture.step`` works in: stimuli built in it cost no copy."""
+    return np.zeros((len(FIELDS), trials, N_SAMPLES)).transpose(1, 0, 2)
+
+
 @dataclass
 class FieldState:
-    """Activations ``u`` (4, B, N), field-major: ``u[f]`` holds field ``FIELDS[f]`` of every trial,
-    contiguous (one numpy operation per field covers the whole batch); and the step count. A value:
-    ``step`` returns a new one, copy to branch."""
+    """Activations ``u`` (B, 4, N) in ``FIELDS`` order, stored field-major (see the module
+    docstring), and the step count. A value: ``step`` returns a new one, copy to branch."""
 
     u: np.ndarray
     steps: int = 0
 
     def copy(self) -> FieldState:
-        return FieldState(self.u.copy(), self.steps)
+        return FieldState(np.copy(self.u, order="K"), self.steps)  # "K": keeps the layout
 
 
 @dataclass
@@ -323,7 +330,7 @@ class Architecture:
         self._rngs = [np.random.default_rng([int(s), 0xD9F]) for s in self.seeds]
         self._offsets = np.array([int(g.integers(NOISE_TABLE_SIZE)) for g in self._rngs], dtype=np.int64)
         self._noise_at = 0 if self.noise_table else self.noise_block
-        return FieldState(np.full((len(FIELDS), self.trials, N_SAMPLES), self.params.h))
+        return FieldState(np.full((len(FIELDS), self.trials, N_SAMPLES), self.params.h).transpose(1, 0, 2))
 
     def _add_noise(self, drive: np.ndarray, tmp: np.ndarray) -> None:
         """drive += (q/√Δt)·ξ, ξ (4, B, N) this step's draws of every trial."""
@@ -390,16 +397,17 @@ class Architecture:
                 drive[ti] += acc
 
     def step(self, state: FieldState, stimuli: np.ndarray) -> FieldState:
-        """One Euler step: ``stimuli`` (4, B, N) are the external inputs of this step."""
+        """One Euler step: ``stimuli`` (B, 4, N) are the external inputs of this step."""
         p = self.active
-        _, drive, _, _ = self._work(state.u.shape[1])
-        np.subtract(p.h, state.u, out=drive)  # −u + h
-        drive += stimuli
-        self._add_inputs(state.u, drive)
+        u = state.u.transpose(1, 0, 2)  # (4, B, N): contiguous for states made here
+        _, drive, _, _ = self._work(u.shape[1])
+        np.subtract(p.h, u, out=drive)  # −u + h
+        drive += stimuli.transpose(1, 0, 2)
+        self._add_inputs(u, drive)
         if p.q:
             self._add_noise(drive, self._scratch[0])
         drive *= self.dt_ms / p.tau_ms
-        return FieldState(state.u + drive, state.steps + 1)
+        return FieldState((u + drive).transpose(1, 0, 2), state.steps + 1)
 
     def output(self, state: FieldState) -> np.ndarray:
         return sigmoid(state.u, self.active.beta, self.active.theta)

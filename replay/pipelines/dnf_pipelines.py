@@ -70,16 +70,16 @@ class DnfIntent:
 
     def update(self, t_ns: int, obs: Observation) -> Intent:
         hand = obs.get(HAND)
-        stim = np.zeros((len(dnf.FIELDS), 1, dnf.N_SAMPLES))
+        stim = np.zeros((1, len(dnf.FIELDS), dnf.N_SAMPLES))
         if hand is not None:
             stim[0, 0] = dnf.hand_stimulus(hand[:3], self.line_x, self.table_z, self.params.hand_sigma)
-        stim[1, 0] = dnf.object_stimulus(self.present(obs), self.slots, self.params)
+        stim[0, 1] = dnf.object_stimulus(self.present(obs), self.slots, self.params)
         n = 1 if self.t_ns is None else int(round((t_ns - self.t_ns) / 1e6 / self.dt_ms))
         self.t_ns = t_ns if self.t_ns is None else self.t_ns + int(round(n * self.dt_ms * 1e6))
         for _ in range(n):
             self.state = self.arch.step(self.state, stim)
-        u = self.state.u[:, 0]
-        out = self.arch.output(self.state)[:, 0]
+        u = self.state.u[0]
+        out = self.arch.output(self.state)[0]
         probs = dnf.inferred_object(u[2], out[2], self.slots)
         self.target = int(dnf.target_object(u[3], self.slots, self.params.target_threshold))
         debug = {name: u[i].copy() for i, name in enumerate(dnf.FIELDS)}
