@@ -74,8 +74,8 @@ class TypeCollector:
 @lru_cache(maxsize=512)
 def _parse(text: str, name: str, fmt: str) -> dict:
     """A definition's types, parsed once per process: a sweep opens many files written with the
-    same schemas, and parsing them was a tenth of a short closed-loop run's time. The result is
-    shared, so callers copy before changing it (``add_msgdef`` builds a new dict)."""
+    same schemas (the assembly preset opens 45). The result is shared, so callers copy before
+    changing it (``add_msgdef`` builds a new dict)."""
     return get_types_from_idl(text) if fmt == "idl" else get_types_from_msg(text, name)
 
 

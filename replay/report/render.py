@@ -242,7 +242,7 @@ def write_documents(
                     b64 = base64.b64encode(figures[fname]).decode()
                     htm.append(f"<img alt='{name} {kind}' src='data:image/png;base64,{b64}'>")
             if f"{name}-paired.png" in figures and f"{name}-dist.png" not in figures:
-                per = summary["unit"]
+                per = "participant" if summary["unit"] == "participant" else "log"
                 md.append(f"({name}: one trial per {per} and pipeline; the paired figure shows every trial)")
                 htm.append(f"<p>{html.escape(md[-1])}</p>")
         htm.append("</div>")
