@@ -311,3 +311,15 @@ def test_the_ten_schemes_and_their_folds():
 def test_a_scheme_needs_enough_groups():
     with pytest.raises(ValueError, match="subject-6 needs at least 6 participants, the table has 4"):
         split(SCHEMES[6], _cv_table(participants=4), seed=0)
+
+
+def test_model_and_policy_metadata_must_be_plain_json():
+    import pytest
+
+    from replay.learn.model_io import plain_meta
+
+    assert plain_meta({"b": 1, "a": [1, 2]}) == {"a": [1, 2], "b": 1}
+    with pytest.raises(ValueError, match="^model metadata must be plain JSON data"):
+        plain_meta({"x": object()})
+    with pytest.raises(ValueError, match="^policy metadata must be plain JSON data"):
+        plain_meta({"x": object()}, "policy")

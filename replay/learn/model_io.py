@@ -26,6 +26,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -94,11 +95,12 @@ def _canonical_zip(data: bytes) -> bytes:
     return buf.getvalue()
 
 
-def _plain(meta: dict[str, Any] | None) -> dict[str, Any]:
+def plain_meta(meta: Mapping[str, Any] | None, what: str = "model") -> dict[str, Any]:
+    """``meta`` as plain JSON data (sorted keys), or a ValueError naming ``what`` it describes."""
     try:
         return json.loads(json.dumps(dict(meta or {}), sort_keys=True))
     except TypeError as exc:
-        raise ValueError(f"model metadata must be plain JSON data ({exc})") from None
+        raise ValueError(f"{what} metadata must be plain JSON data ({exc})") from None
 
 
 def save_model(
@@ -123,7 +125,7 @@ def save_model(
         "feature_names": names,
         "feature_version": feature_version or current_feature_version(),
         "classes": list(PATTERNS),
-        "meta": _plain(meta),
+        "meta": plain_meta(meta),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(_canonical_zip(sio.dumps(bundle)))

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ...atomic import write_atomic
+from ..model_io import plain_meta
 from .config import PolicyConfig
 from .data import Normaliser, feature_layout
 
@@ -34,13 +34,6 @@ if TYPE_CHECKING:
 
 FORMAT = "hrc-replay-policy"
 FORMAT_VERSION = 1
-
-
-def _plain(meta: Mapping[str, Any] | None) -> dict[str, Any]:
-    try:
-        return json.loads(json.dumps(dict(meta or {}), sort_keys=True))
-    except TypeError as exc:
-        raise ValueError(f"policy metadata must be plain JSON data ({exc})") from None
 
 
 def policy_bytes(
@@ -63,7 +56,7 @@ def policy_bytes(
         "normaliser": normaliser.to_json(),
         "layout": dict(layout) if layout is not None else feature_layout(cfg),
         "package_version": str(__version__),
-        "meta": _plain(meta),
+        "meta": plain_meta(meta, "policy"),
         "state_dict": {k: v.detach().cpu().clone().contiguous() for k, v in model.state_dict().items()},
     }
     buf = io.BytesIO()  # in memory: torch names the archive after a file, not after a buffer
