@@ -37,6 +37,16 @@ SWEEP_FILES = ("results.parquet", "results.csv", "sweep.json")
 Evaluate = Callable[[Run], "list[dict] | dict"]
 
 
+def _as_given(spec: str) -> str:
+    """A resolved spec as a user would write it, machine-independent: a file by its name only."""
+    from .plugins import is_spec
+
+    if not is_spec(spec):  # a name, a dotted module, or a plugin file loaded whole
+        return Path(spec).name if spec.endswith(".py") else spec
+    target, _, attr = spec.rpartition(":")
+    return f"{Path(target).name}:{attr}" if target.endswith(".py") else spec
+
+
 def _input_digest(path: str) -> str:
     """sha256 of a log file (or bag directory); a missing one still gets a key, and fails when run."""
     try:
@@ -62,19 +72,47 @@ class Job:
     params: tuple = ()
     vectorised: bool = True
     mode: str = "open"
+    #: plugin modules (dotted names or absolute ``.py`` paths) a worker imports before the job;
+    #: a spec-named pipeline is resolved again there from ``pipeline`` (file paths made absolute)
+    plugins: tuple[str, ...] = ()
+    #: the mapping TOML the log is read through ('' for none)
+    mapping: str = ""
+    #: closed loop: the scenario (name or spec) to re-simulate instead of the one the log names
+    scenario: str = ""
 
     def __post_init__(self) -> None:
+        from .plugins import resolve
+
         if self.mode not in ("open", "closed"):
             raise ValueError(f"a job's mode is 'open' or 'closed', not {self.mode!r}")
         object.__setattr__(self, "log", str(self.log))
+        object.__setattr__(self, "pipeline", resolve(self.pipeline))
         object.__setattr__(self, "params", tuple(sorted(dict(self.params).items())))
+        object.__setattr__(self, "plugins", tuple(self.plugins))
+        object.__setattr__(self, "mapping", str(self.mapping or ""))
+        object.__setattr__(self, "scenario", resolve(self.scenario) if self.scenario else "")
 
-    def key(self, input_sha256: str | None = None) -> str:
-        """Stable id from the input's bytes (not its path), the configuration and the package
-        version; names the job's folder, so a changed input or version never reuses old output."""
+    def sources(self) -> list[dict]:
+        """Provenance of the plugins this job runs: each spec with its source file's sha256 and
+        distribution (paths left out, so the same sources give the same record anywhere)."""
+        from .plugins import entry_point_target, is_spec, provenance
+
+        specs = [*self.plugins, *(s for s in (self.pipeline, self.scenario) if is_spec(s))]
+        out = [provenance(s, _as_given(s)) for s in specs]
+        for kind, name in (("pipelines", self.pipeline), ("scenarios", self.scenario)):
+            # a plugin named by its entry point: its source and distribution, as for a spec
+            target = entry_point_target(kind, name) if name and not is_spec(name) else None
+            if target:
+                out.append({**provenance(target), "entry_point": name})
+        return out
+
+    def key(self, input_sha256: str | None = None, salt: str = "") -> str:
+        """Stable id from the input's bytes (not its path), the configuration, the plugins' source
+        hashes and the package version; names the job's folder, so a changed input, controller source
+        or version never reuses old output. ``salt`` tells evaluations apart (which metrics)."""
         spec = {
             "input": input_sha256 or _input_digest(self.log),
-            "pipeline": self.pipeline,
+            "pipeline": _as_given(self.pipeline),
             "params": [list(p) for p in self.params],
             "seed": self.seed,
             "rate_hz": float(self.rate_hz),
@@ -82,6 +120,15 @@ class Job:
             "mode": self.mode,
             "version": __version__,
         }
+        sources = self.sources()
+        if sources:  # only then: the keys of jobs without plugins stay as they were
+            spec["sources"] = sources
+        if salt:
+            spec["evaluate"] = salt
+        if self.mapping:
+            spec["mapping"] = _input_digest(self.mapping)
+        if self.scenario:
+            spec["scenario"] = _as_given(self.scenario)
         text = json.dumps(spec, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -115,16 +162,33 @@ def plan(
     logs: Sequence[str | Path],
     pipelines: Sequence[str],
     seeds: Sequence[int],
-    rate_hz: float = 100.0,
+    rate_hz: float | Mapping[str, float] = 100.0,
     vectorised: bool = True,
     mode: str = "open",
     params: Mapping[str, Mapping[str, Any]] | None = None,
+    plugins: Sequence[str] = (),
+    mapping: str | Path | None = None,
+    scenario: str = "",
 ) -> list[Job]:
     """Every (log, pipeline, seed) combination, sorted by log path, pipeline name, seed;
-    ``params[pipeline]`` are that pipeline's parameters (a trained model's path, say)."""
+    ``params[pipeline]`` are that pipeline's parameters (a trained model's path, say);
+    ``rate_hz`` is one rate or one per log (by path as given); ``plugins`` are the modules every
+    job's worker loads first; ``mapping`` the TOML every log is read through."""
     params = params or {}
+    rates = {str(k): v for k, v in rate_hz.items()} if isinstance(rate_hz, Mapping) else {}
     return [
-        Job(log, name, int(seed), rate_hz, tuple(params.get(name, {}).items()), vectorised, mode)
+        Job(
+            log,
+            name,
+            int(seed),
+            float(rates[log]) if rates else float(rate_hz),  # type: ignore[arg-type]
+            tuple(params.get(name, {}).items()),
+            vectorised,
+            mode,
+            tuple(plugins),
+            str(mapping or ""),
+            scenario,
+        )
         for log in sorted({str(p) for p in logs})
         for name in sorted(set(pipelines))
         for seed in sorted(set(seeds))
@@ -155,33 +219,55 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
 
 
-def _replay(job: Job) -> Run:
+def replay_job(job: Job) -> Run:
+    """Replay one job: its plugins loaded, its log prepared (``prepare_log``: mapping, a recorded
+    station adopted, the tick rate, where ``rate_hz`` is 0 the scenario's), open or closed loop."""
     from .engine import run_closed_loop, run_open_loop
     from .pipelines import make_pipeline
-    from .readers import open_log
+    from .plugins import load_plugins
+    from .prepare import prepare_log
 
+    load_plugins(job.plugins, env=False)
     pipeline = make_pipeline(job.pipeline, **dict(job.params))
-    log = open_log(job.log)
+    prepared = prepare_log(job.log, job.mapping or None, job.rate_hz or None)
+    log = prepared.log
     if job.mode == "open":
-        return run_open_loop(log, pipeline, job.rate_hz, job.seed, vectorised=job.vectorised)
+        return run_open_loop(log, pipeline, prepared.rate_hz, job.seed, vectorised=job.vectorised)
     from .scenarios import closed_loop_for
 
     meta = dict(log.metadata)
-    scen, world, human, task = closed_loop_for(meta, job.seed)
+    scen, world, human, task = closed_loop_for(meta, job.seed, job.scenario)
     return run_closed_loop(
-        world, human, pipeline, task, rate_hz=job.rate_hz, seed=job.seed, max_s=scen.max_s, metadata=meta
+        world,
+        human,
+        pipeline,
+        task,
+        rate_hz=job.rate_hz or scen.rate_hz,
+        seed=job.seed,
+        max_s=scen.max_s,
+        metadata=meta,
     )
 
 
-def run_job(job: Job, out_dir: str | Path, evaluate: Evaluate | None = None) -> JobResult:
-    """Run one job into ``out_dir/<key>/``. Never raises: a failure is an ``error`` result."""
+def save_job(run: Run, job: Job, folder: str | Path) -> Path:
+    """``save_run`` of a job's run: its log and mapping as inputs, its plugins' provenance."""
     from .run import save_run
 
-    key = job.key()
+    sources = job.sources()
+    inputs = [job.log, *([job.mapping] if job.mapping else [])]
+    extra = {**({"plugins": sources} if sources else {}), **({"mapping": job.mapping} if job.mapping else {})}
+    return save_run(run, folder, inputs=inputs, extra=extra or None)
+
+
+def run_job(
+    job: Job, out_dir: str | Path, evaluate: Evaluate | None = None, salt: str | None = None
+) -> JobResult:
+    """Run one job into ``out_dir/<key>/``. Never raises: a failure is an ``error`` result."""
+    key = job.key(salt=_evaluate_tag(evaluate) if salt is None else salt)
     folder = Path(out_dir) / key
     try:
-        run = _replay(job)
-        save_run(run, folder, inputs=[job.log])
+        run = replay_job(job)
+        save_job(run, job, folder)
         rows = _plain((evaluate or default_evaluate)(run))
         # written last: with the manifest it marks the job as done for resume
         write_atomic(folder / ROWS, json.dumps(rows, indent=1) + "\n")
@@ -196,11 +282,16 @@ def _finished(job: Job, key: str, folder: Path, input_sha: str) -> JobResult | N
 
     try:
         manifest = json.loads((folder / "manifest.json").read_text())
-        params = dict(make_pipeline(job.pipeline, **dict(job.params)).params)  # defaults filled in
-        config = dataclasses.asdict(RunConfig(job.pipeline, job.seed, job.rate_hz, job.mode, params))
+        pipe = make_pipeline(job.pipeline, **dict(job.params))
+        params = dict(pipe.params)  # defaults filled in
+        config = dataclasses.asdict(RunConfig(pipe.name, job.seed, job.rate_hz, job.mode, params))
         expected = json.loads(json.dumps(config, default=str))  # as the manifest holds it
         matches = (
-            manifest["inputs"] == {Path(job.log).name: input_sha}
+            manifest["inputs"]
+            == {
+                Path(job.log).name: input_sha,
+                **({Path(job.mapping).name: _input_digest(job.mapping)} if job.mapping else {}),
+            }
             and manifest["config"] == expected
             and manifest["version"] == __version__
             and manifest["outputs"]["outputs.parquet"] == sha256_file(folder / "outputs.parquet")
@@ -209,6 +300,8 @@ def _finished(job: Job, key: str, folder: Path, input_sha: str) -> JobResult | N
             return None
         rows = json.loads((folder / ROWS).read_text())
     except (OSError, ValueError, KeyError, TypeError):  # missing or half-written: run it again
+        return None
+    except Exception:  # a plugin's factory failed: the job runs again and reports it
         return None
     return JobResult(key, job, "skipped", "", str(folder), rows)
 
@@ -283,6 +376,20 @@ def _run_dask(
     timings["close_s"] = time.perf_counter() - t0
 
 
+def _evaluate_tag(evaluate: Evaluate | None) -> str:
+    """What tells one evaluation from another in a job's key: '' for the default, a frozen
+    dataclass's ``tag()`` where it has one (which metrics, and the source of a metric a spec names),
+    else its repr (its fields), else the function's qualified name."""
+    if evaluate is None or evaluate is default_evaluate:
+        return ""
+    if dataclasses.is_dataclass(evaluate):
+        tag = getattr(evaluate, "tag", None)
+        return str(tag()) if callable(tag) else repr(evaluate)
+    return (
+        f"{getattr(evaluate, '__module__', '')}.{getattr(evaluate, '__qualname__', type(evaluate).__name__)}"
+    )
+
+
 def run_sweep(
     jobs: Sequence[Job],
     out_dir: str | Path,
@@ -309,7 +416,8 @@ def run_sweep(
     out = Path(out_dir).resolve()  # workers may not share our working directory
     out.mkdir(parents=True, exist_ok=True)
     digests = {log: _input_digest(log) for log in sorted({j.log for j in jobs})}  # hash each file once
-    keys = [j.key(digests[j.log]) for j in jobs]
+    salt = _evaluate_tag(evaluate)
+    keys = [j.key(digests[j.log], salt) for j in jobs]
     done: dict[str, JobResult] = {}
     todo: dict[str, Job] = {}  # by key: identical jobs (same bytes, config) run once
     for key, job in zip(keys, jobs, strict=True):
@@ -325,7 +433,7 @@ def run_sweep(
     with Progress(*columns, console=Console(stderr=True), disable=not progress) as bar:
         task = bar.add_task(f"{executor} sweep", total=len(done) + len(todo), completed=len(done))
         if executor == "serial" or not todo:  # nothing to run: no cluster to start
-            stream = ((key, run_job(job, out, evaluate)) for key, job in todo.items())
+            stream = ((key, run_job(job, out, evaluate, salt)) for key, job in todo.items())
         else:
             stream = _run_dask(todo, out, evaluate, workers, scheduler, timings)
         # by the planned key: a log rewritten while the sweep runs gives its result another key
@@ -349,7 +457,7 @@ def _write_outputs(results: list[JobResult], out: Path) -> pd.DataFrame:
         base = {
             "job": r.key,
             "log": r.job.log,
-            "pipeline": r.job.pipeline,
+            "pipeline": _as_given(r.job.pipeline),
             "params": json.dumps(dict(r.job.params), sort_keys=True, default=str),
             "seed": r.job.seed,
             "rate_hz": float(r.job.rate_hz),
@@ -367,12 +475,28 @@ def _write_outputs(results: list[JobResult], out: Path) -> pd.DataFrame:
     sweep = {
         "package": "hrc-replay",
         "version": __version__,
-        "jobs": [
-            {**dataclasses.asdict(r.job), "key": r.key, "status": r.status, "error": r.error} for r in results
-        ],
+        "jobs": [{**_job_record(r.job), "key": r.key, "status": r.status, "error": r.error} for r in results],
     }
     write_atomic(out / "sweep.json", json.dumps(sweep, indent=2, sort_keys=True, default=str) + "\n")
     return table
+
+
+def _job_record(job: Job) -> dict:
+    """A job as ``sweep.json`` holds it: plugin files by name and source hash, never by path."""
+    rec = dataclasses.asdict(job)
+    rec["pipeline"] = _as_given(job.pipeline)
+    rec["plugins"] = [_as_given(p) for p in job.plugins]
+    rec["scenario"] = _as_given(job.scenario)
+    rec["mapping"] = Path(job.mapping).name if job.mapping else ""
+    for name in ("scenario", "mapping"):
+        if not rec[name]:
+            del rec[name]
+    rec["sources"] = job.sources()
+    if not rec["plugins"]:
+        del rec["plugins"]
+    if not rec["sources"]:
+        del rec["sources"]
+    return rec
 
 
 def _steal() -> tuple[int, int]:

@@ -84,7 +84,7 @@ def save_run(run: Run, out_dir: str | Path, inputs: list[str | Path] = (), extra
 
 def load_run(run_dir: str | Path, log_path: str | Path | None = None) -> Run:
     """A saved run; its world is the log it replayed (``log_path``, else the manifest's first input)."""
-    from .readers import open_log
+    from .prepare import prepare_log
     from .readers.tabular import read_table
 
     d = Path(run_dir)
@@ -98,5 +98,7 @@ def load_run(run_dir: str | Path, log_path: str | Path | None = None) -> Run:
         given = log_path or (manifest.get("input_paths") or [None])[0]
         if given is None:
             raise ValueError(f"{d}: the manifest names no input log; pass --log")
-        world = open_log(given)
+        # read as it was replayed: through its mapping, a recorded station adopted
+        mapping = manifest.get("mapping") if log_path is None else None
+        world = prepare_log(given, mapping or None).log
     return Run(config, outputs, world)

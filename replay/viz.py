@@ -47,7 +47,9 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -55,6 +57,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from .log import POSE_COLUMNS, POSE_UNITS, WRENCH_COLUMNS, Event, Log, Segment, Stream
+from .plugins import PluginError, Registry
 from .run import Run
 
 APPLICATION_ID = "hrc-replay"
@@ -265,6 +268,52 @@ def _send_comanipulation(rec: rr.RecordingStream, log: Log, run: Run | None) -> 
         )
 
 
+def _no_views(log: Log, run: Run | None) -> list:
+    return []
+
+
+@dataclass(frozen=True)
+class ViewHook:
+    """A scenario's additions to a recording. ``send(rec, log, run)`` logs its entities and
+    ``views(log, run)`` gives its blueprint views; both do nothing for a log that is not theirs.
+    Registered in the group ``hrc_replay.views`` (an entry point or spec naming a ``ViewHook``)."""
+
+    name: str
+    send: Callable[[rr.RecordingStream, Log, Run | None], None]
+    views: Callable[[Log, Run | None], list] = _no_views
+
+
+def _load_builtin_views() -> None:
+    from .viz_assembly import send_assembly
+    from .viz_assembly import views as assembly_views
+    from .viz_cotransport import send_cotransport
+    from .viz_cotransport import views as cotransport_views
+    from .viz_pick_and_place import send_pick_and_place
+    from .viz_pick_and_place import views as pick_and_place_views
+
+    for hook in (
+        ViewHook("assembly", send_assembly, assembly_views),  # workpieces, belief bars, robot goal
+        ViewHook("comanipulation", _send_comanipulation),  # the box, true and predicted patterns
+        ViewHook("cotransport", send_cotransport, cotransport_views),  # chunk, future force
+        ViewHook("pick-and-place", send_pick_and_place, pick_and_place_views),  # DNF fields, spheres
+    ):
+        VIEWS.add(hook.name, hook)
+
+
+def _adapt_view(name: str, obj: Any) -> ViewHook:
+    if isinstance(obj, ViewHook):
+        return obj
+    raise PluginError(f"{name}: a view-hook spec names a replay.viz.ViewHook, not a {type(obj).__name__}")
+
+
+VIEWS: Registry[ViewHook] = Registry("views", "view hook", _load_builtin_views, _adapt_view)
+
+
+def view_hooks() -> dict[str, ViewHook]:
+    """Every registered view hook by name (ours and installed entry points)."""
+    return VIEWS.items()
+
+
 def log_to_rrd(
     log: Log,
     path: str | Path,
@@ -320,16 +369,8 @@ def log_to_rrd(
         extra(rec)
     if run is not None:
         _send_run(rec, run, anchors)
-    _send_comanipulation(rec, log, run)
-    from .viz_pick_and_place import send_pick_and_place
-
-    send_pick_and_place(rec, log, run)  # the DNF fields, container, spheres, collisions (issue #6)
-    from .viz_assembly import send_assembly
-
-    send_assembly(rec, log, run)  # workpieces by constraint state, belief bars, robot goal (issue #7)
-    from .viz_cotransport import send_cotransport
-
-    send_cotransport(rec, log, run)  # the predicted chunk, future force, predicted vs measured (issue #8)
+    for hook in view_hooks().values():  # each scenario's own entities; a hook ignores other logs
+        hook.send(rec, log, run)
     rec.flush()
     rec.disconnect()  # closes the file
     return path
@@ -353,15 +394,8 @@ def blueprint_for(log: Log, run: Run | None = None) -> rrb.Blueprint:
         plots.append(rrb.TimeSeriesView(origin="/labels", name="labels"))
     if run is not None:
         plots.append(rrb.TimeSeriesView(origin="/run/intent", name="intent"))
-    from .viz_pick_and_place import views as pick_and_place_views
-
-    plots += pick_and_place_views(log, run)
-    from .viz_assembly import views as assembly_views
-
-    plots += assembly_views(log, run)
-    from .viz_cotransport import views as cotransport_views
-
-    plots += cotransport_views(log, run)
+    for hook in view_hooks().values():
+        plots += hook.views(log, run)
     text = rrb.TextLogView(
         origin="/", contents=["/events", "/labels/**", "/run/events"], name="events & labels"
     )

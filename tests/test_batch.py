@@ -106,7 +106,7 @@ def test_a_failing_job_is_an_error_row_and_the_others_finish(logs, tmp_path, sch
     table = pd.read_parquet(serial.out_dir / "results.parquet")
     assert list(table["status"]) == ["ok", "ok", "error", "error"]
     assert "no such file" in table["error"][2] and "\n" not in table["error"][2]
-    assert table["error"][3].startswith("ValueError: unknown pipeline 'no-such-pipeline'")
+    assert table["error"][3].startswith("PluginError: unknown pipeline 'no-such-pipeline'")
     assert table["ticks"][:2].notna().all() and table["ticks"][2:].isna().all()
 
 

@@ -1,6 +1,6 @@
 """Label segments of logs: label sets, validation and the versioned label store."""
 
-from .schema import LABEL_SETS, Label, LabelSet, Problem, validate
+from .schema import LABEL_SETS, Label, LabelSet, Problem, get_label_set, label_sets, validate
 from .store import LabelConflict, LabelDoc, LabelStore
 
 __all__ = [
@@ -11,5 +11,7 @@ __all__ = [
     "LabelSet",
     "LabelStore",
     "Problem",
+    "get_label_set",
+    "label_sets",
     "validate",
 ]

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..log import Log, Stream
 from .envelope import envelope
-from .schema import LABEL_SETS, LabelSet
+from .schema import LabelSet, get_label_set, label_sets
 
 POSE = "object/pose"
 HUMAN, ROBOT = "human/wrench", "robot/wrench"
@@ -253,8 +253,5 @@ class LogView:
 def label_set_for(log: Log, fallback: str) -> LabelSet:
     """The label set named by the log's ``scenario`` when there is one, else ``fallback``."""
     name = str(log.metadata.get("scenario", ""))
-    if name in LABEL_SETS:
-        return LABEL_SETS[name]
-    if fallback not in LABEL_SETS:
-        raise ValueError(f"unknown label set {fallback!r}; known: {', '.join(LABEL_SETS)}")
-    return LABEL_SETS[fallback]
+    known = label_sets()
+    return known[name] if name in known else get_label_set(fallback)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from ..log import Segment
+from ..plugins import PluginError, Registry
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,34 @@ LABEL_SETS = {
         ),
     )
 }
+
+
+def _adapt_label_set(name: str, obj: Any) -> LabelSet:
+    if isinstance(obj, LabelSet):
+        return obj
+    raise PluginError(
+        f"{name}: a label-set spec names a replay.labeling.LabelSet, not a {type(obj).__name__}"
+    )
+
+
+def _load_builtin_label_sets() -> None:
+    for ls in LABEL_SETS.values():
+        LABEL_SET_REGISTRY.add(ls.name, ls)
+
+
+LABEL_SET_REGISTRY: Registry[LabelSet] = Registry(
+    "label_sets", "label set", _load_builtin_label_sets, _adapt_label_set
+)
+
+
+def label_sets() -> dict[str, LabelSet]:
+    """Every known label set by name: ours and those of plugins (group ``hrc_replay.label_sets``)."""
+    return LABEL_SET_REGISTRY.items()
+
+
+def get_label_set(name: str) -> LabelSet:
+    """A label set by name or spec; an unknown one lists the known ones."""
+    return LABEL_SET_REGISTRY.get(name)
 
 
 @dataclass(frozen=True)

@@ -40,10 +40,10 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
-from ..readers import open_log
+from ..prepare import prepare_log
 from .bodies import BadBody, based_on, doc_json, labels_doc, parse_json
 from .logview import LogView, Panel, default_panels, label_set_for
-from .schema import LABEL_SETS
+from .schema import get_label_set
 from .store import LabelConflict, LabelStore, _name
 
 MAX_BODY = 2 * 1024 * 1024
@@ -141,11 +141,10 @@ def make_server(
     if not paths:
         raise ValueError("no logs to label")
     _name("annotator", annotator)
-    if label_set not in LABEL_SETS:
-        raise ValueError(f"unknown label set {label_set!r}; known: {', '.join(LABEL_SETS)}")
+    get_label_set(label_set)  # an unknown one is an error that lists the known ones
     views: list[LogView] = []
     for i, p in enumerate(paths):
-        log = open_log(p)
+        log = prepare_log(p).log  # as `replay run` reads it: a recorded station adopted
         log_id = _name("log id", str(log.metadata.get("log_id") or Path(p).stem))
         if any(v.log_id == log_id for v in views):
             raise ValueError(f"{p}: log id {log_id!r} is also the id of another log on the command line")

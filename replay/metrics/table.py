@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ..run import Run
-from .registry import Metric, metrics
+from .registry import Metric, get_metric, metrics
 
 COLUMNS = [
     "log_id",
@@ -51,7 +51,7 @@ def evaluate(
     run: Run, names: Sequence[str] | None = None, per: str = "trial", window_s: float | None = None
 ) -> list[dict]:
     """Rows of the long table for one run. ``per`` is ``trial``, ``segment`` or ``window``."""
-    chosen: Iterable[Metric] = [metrics()[n] for n in names] if names else metrics().values()
+    chosen: Iterable[Metric] = [get_metric(n) for n in names] if names else metrics().values()
     chosen = list(chosen)
     ident = _identity(run)
     t0 = run.world.start_ns or 0

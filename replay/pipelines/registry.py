@@ -1,4 +1,10 @@
-"""Named pipelines: a registry of factories, each with the streams it reads and its parameters."""
+"""Named pipelines: factories found by name, entry point (``hrc_replay.pipelines``) or spec.
+
+A factory takes the pipeline's parameters as keyword arguments and returns a fresh
+:class:`~replay.pipelines.base.Pipeline`. Ours register with ``@register``; a user's may too
+(in a module loaded with ``--plugin``), or be named by a spec wherever a pipeline name is
+accepted: ``replay run LOG -p my_controller.py:make -P gain=0.2``.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +13,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from ..plugins import PluginError, PluginFailure, Registry
 from .base import Pipeline
 
 
 @dataclass(frozen=True)
 class Entry:
+    """A pipeline factory. ``inputs`` are the streams it reads, where declared at registration
+    (a spec's factory declares them on the ``Pipeline`` it returns)."""
+
     name: str
     factory: Callable[..., Pipeline]
     inputs: tuple[str, ...]
@@ -22,43 +32,86 @@ class Entry:
         sig = inspect.signature(self.factory)
         return {k: p.default for k, p in sig.parameters.items() if p.default is not inspect.Parameter.empty}
 
+    def takes_any(self) -> bool:
+        """Whether the factory takes ``**kwargs`` (then any parameter is passed on)."""
+        sig = inspect.signature(self.factory)
+        return any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
 
-_REGISTRY: dict[str, Entry] = {}
+    @property
+    def builtin(self) -> bool:
+        return getattr(self.factory, "__module__", "").startswith("replay.")
 
 
-def register(name: str, inputs: tuple[str, ...], summary: str):
-    """Decorator: register a pipeline factory under ``name``."""
+def _summary(obj: Any) -> str:
+    doc = inspect.getdoc(obj) or ""
+    return doc.split("\n\n")[0].replace("\n", " ")
 
-    def deco(factory: Callable[..., Pipeline]) -> Callable[..., Pipeline]:
-        if name in _REGISTRY:
-            raise ValueError(f"pipeline {name!r} is registered twice")
-        _REGISTRY[name] = Entry(name, factory, inputs, summary)
-        return factory
 
-    return deco
+def _adapt(name: str, obj: Any) -> Entry:
+    if isinstance(obj, Entry):
+        return obj
+    if isinstance(obj, Pipeline) or not callable(obj):
+        raise PluginError(
+            f"{name}: a pipeline spec names a factory (a function or class that returns a Pipeline), "
+            f"not a {type(obj).__name__}"
+        )
+    return Entry(name, obj, tuple(getattr(obj, "inputs", ())), _summary(obj))
 
 
 def _load_builtin() -> None:
     from . import act_pipelines, assembly, baselines, comanipulation, dnf_pipelines  # noqa: F401 - they register on import
 
 
+REGISTRY: Registry[Entry] = Registry(
+    "pipelines",
+    "pipeline",
+    _load_builtin,
+    _adapt,
+    how_to_add="name a factory as my_controller.py:make or package.module:make, load a module that "
+    "registers with @replay.pipelines.register via --plugin, or declare an entry point in the group "
+    "'hrc_replay.pipelines' (see docs/extending.md)",
+)
+
+
+def register(name: str, inputs: tuple[str, ...] = (), summary: str = ""):
+    """Decorator: register a pipeline factory under ``name`` (``inputs``: the streams it reads)."""
+
+    def deco(factory: Callable[..., Pipeline]) -> Callable[..., Pipeline]:
+        REGISTRY.add(name, Entry(name, factory, tuple(inputs), summary or _summary(factory)))
+        return factory
+
+    return deco
+
+
 def pipelines() -> dict[str, Entry]:
-    _load_builtin()
-    return dict(sorted(_REGISTRY.items()))
+    """Every known pipeline by name (registered and installed entry points)."""
+    return REGISTRY.items()
+
+
+def find_pipeline(name: str) -> Entry:
+    """The factory registered as, or named by the spec, ``name``."""
+    return REGISTRY.get(name)
 
 
 def make_pipeline(name: str, **params: Any) -> Pipeline:
-    """A fresh pipeline by name; unknown names and parameters are errors that list the known ones."""
-    known = pipelines()
-    if name not in known:
-        raise ValueError(f"unknown pipeline {name!r}; known: {', '.join(known)}")
-    entry = known[name]
-    bad = sorted(set(params) - set(entry.params()))
-    if bad:
-        raise ValueError(
-            f"pipeline {name!r} has no parameter {bad[0]!r}; it has: {', '.join(entry.params())}"
-        )
-    return entry.factory(**params)
+    """A fresh pipeline by name or spec; unknown names and parameters are errors that list the known
+    ones. An exception raised inside a plugin's factory is a :class:`PluginFailure` naming it."""
+    entry = find_pipeline(name)
+    if not entry.takes_any():
+        bad = sorted(set(params) - set(entry.params()))
+        if bad:
+            has = ", ".join(entry.params()) or "none"
+            raise ValueError(f"pipeline {name!r} has no parameter {bad[0]!r}; it has: {has}")
+    if entry.builtin:
+        pipe = entry.factory(**params)
+    else:
+        try:
+            pipe = entry.factory(**params)
+        except Exception as exc:  # the user's own code failed: a bug to show, not bad input
+            raise PluginFailure(name, "pipeline", exc) from exc
+    if not isinstance(pipe, Pipeline):
+        raise PluginError(f"pipeline {name!r}: its factory returned a {type(pipe).__name__}, not a Pipeline")
+    return pipe
 
 
 def parse_params(items: list[str]) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,28 @@ from ..run import Run, sha256_file
 def evaluate_run(run: Run) -> list[dict]:
     """Every registered metric of one run, per trial (module level, so Dask can ship it)."""
     return evaluate(run)
+
+
+@dataclass(frozen=True)
+class Evaluator:
+    """The chosen metrics of one run, per trial: a value Dask ships to its workers, which find each
+    metric again by its name or spec (``()``: every registered metric)."""
+
+    metrics: tuple[str, ...] = ()
+
+    def __call__(self, run: Run) -> list[dict]:
+        return evaluate(run, list(self.metrics) or None)
+
+    def tag(self) -> str:
+        """What tells this evaluation apart in a job's key: the repr where no metric is named by a
+        spec; else the metrics as given (files by name) and each spec's source sha256, so that a
+        metric whose source changed is computed again, and the key does not depend on the path."""
+        from ..plugins import is_spec, provenance
+
+        if not any(is_spec(m) for m in self.metrics):
+            return repr(self)
+        named = [provenance(m, _as_given(m)) if is_spec(m) else m for m in self.metrics]
+        return "Evaluator" + json.dumps(named, sort_keys=True)
 
 
 def find_logs(spec: str | Path) -> list[Path]:
@@ -55,32 +78,55 @@ def run_comparison(
     design: dict[str, Any] | None = None,
     progress: bool = True,
     params: dict[str, dict[str, Any]] | None = None,
+    metrics_chosen: Sequence[str] | str | None = None,
+    scenario: str = "",
+    mapping: str | Path | None = None,
+    plugins: Sequence[str] | None = None,
+    rate_hz: float | None = None,
 ) -> tuple[Path, Path]:
     """Run the paired design, store metrics and design, build the report; returns its two files.
 
-    Open loop replays every log through every pipeline; ``closed_loop`` re-simulates each log's
-    participant and trial in its scenario's world instead. ``params[pipeline]`` are passed to
-    that pipeline (a trained model, say)."""
+    Open loop replays every log through every pipeline (names or specs) at its scenario's control
+    rate (``rate_hz`` where given); ``closed_loop`` re-simulates each log's participant and trial
+    in its scenario's world (``scenario``, a name or spec, where given) instead.
+    ``params[pipeline]`` are passed to that pipeline (a trained model, say). ``metrics_chosen``
+    names metrics, families or specs (default: every registered metric). ``plugins`` are the
+    modules every worker imports first (default: those loaded in this process)."""
+    from ..metrics import select_metrics
     from ..pipelines import make_pipeline
+    from ..plugins import load_plugins
 
+    plugins = list(load_plugins() if plugins is None else plugins)
     params = dict(params or {})
-    for name in pipelines:  # fail before any work on a misspelt pipeline
-        make_pipeline(name, **params.get(name, {}))
+    names: dict[str, str] = {}
+    for spec in pipelines:  # fail before any work on a misspelt pipeline
+        name = make_pipeline(spec, **params.get(spec, {})).name
+        if name in names.values():
+            other = next(k for k, v in names.items() if v == name)
+            raise ValueError(f"pipelines {spec!r} and {other!r} are both named {name!r}")
+        names[spec] = name
+    chosen = _metric_specs(metrics_chosen)
     out.mkdir(parents=True, exist_ok=True)
     seed_list = list(range(seeds))
     from ..batch import plan, run_sweep
 
+    mode = "closed" if closed_loop else "open"
+    rates: float | dict[str, float]
     if closed_loop:
-        jobs = plan(
-            [str(p) for p in logs],
-            list(pipelines),
-            seed_list,
-            _closed_rate(logs),
-            mode="closed",
-            params=params,
-        )
+        rates = rate_hz or _closed_rate(logs, scenario)
     else:
-        jobs = plan([str(p) for p in logs], list(pipelines), seed_list, params=params)
+        rates = {str(p): rate_hz or _open_rate(p, mapping) for p in logs}
+    jobs = plan(
+        [str(p) for p in logs],
+        list(pipelines),
+        seed_list,
+        rates,
+        mode=mode,
+        params=params,
+        plugins=plugins,
+        mapping=mapping,
+        scenario=scenario,
+    )
     sweep = run_sweep(
         jobs,
         out / "runs",
@@ -88,7 +134,7 @@ def run_comparison(
         workers=workers,
         scheduler=scheduler,
         progress=progress,
-        evaluate=evaluate_run,
+        evaluate=Evaluator(chosen),
     )
     rows = [r for res in sweep.results for r in res.rows]
     errors = [
@@ -101,9 +147,17 @@ def run_comparison(
     write_metrics(rows, out)
     df = pd.read_parquet(out / "metrics.parquet") if rows else pd.DataFrame()
     from .. import __version__
+    from ..metrics import get_metric
+    from ..plugins import provenance
 
+    used = [get_metric(n) for n in chosen] if chosen else list(select_metrics(None))
     full = {
-        "pipelines": list(pipelines),
+        "pipelines": [names[p] for p in pipelines],
+        "pipeline_specs": {names[p]: _as_given(p) for p in pipelines},
+        # what `replay report` imports again in a fresh process, and what each plugin's source was
+        "plugins": [{**provenance(p, _as_given(p)), "load": p} for p in plugins],
+        # a plugin metric's unit, direction and definition, for a report rebuilt without the plugin
+        "metric_info": {m.name: _info(m) for m in used if not m.builtin},
         "seeds": seed_list,
         "mode": "closed" if closed_loop else "open",
         "n_logs": len(logs),
@@ -123,6 +177,39 @@ def run_comparison(
     return build_report(out)
 
 
+def _as_given(spec: str) -> str:
+    from ..batch import _as_given as as_given
+
+    return as_given(spec)
+
+
+def _info(m: Any) -> dict[str, str]:
+    return {"unit": m.unit, "family": m.family, "direction": m.direction, "definition": m.definition}
+
+
+def _metric_specs(choice: Sequence[str] | str | None) -> tuple[str, ...]:
+    """The chosen metrics as names a worker finds again: registered names, and specs with their
+    file paths made absolute; families expanded. () for every metric."""
+    from ..metrics import select_metrics
+    from ..plugins import is_spec, resolve
+
+    items = [x.strip() for x in (choice.split(",") if isinstance(choice, str) else choice or ()) if x.strip()]
+    out: list[str] = []
+    for item in items:
+        for m in select_metrics([item]):
+            name = resolve(item) if is_spec(item) else m.name
+            if name not in out:
+                out.append(name)
+    return tuple(out)
+
+
+def _open_rate(path: Path, mapping: str | Path | None) -> float:
+    """The open-loop tick rate of one log: its scenario's control rate (``prepare_log``)."""
+    from ..prepare import prepare_log
+
+    return prepare_log(path, mapping).rate_hz
+
+
 def _recordings(out: Path, results: list) -> list[str]:
     """rerun recordings of the first log's runs (seed 0, every pipeline), linked from the report."""
     from ..run import load_run
@@ -134,19 +221,31 @@ def _recordings(out: Path, results: list) -> list[str]:
     paths = []
     for res in results:
         if res.job.log == first and res.job.seed == 0:
-            rrd = out / "rrd" / f"{Path(first).stem}-{res.job.pipeline}.rrd"
+            run = load_run(res.out_dir, first)
+            rrd = out / "rrd" / f"{Path(first).stem}-{run.config.pipeline}.rrd"
             rrd.parent.mkdir(parents=True, exist_ok=True)
-            run_to_rrd(load_run(res.out_dir, first), rrd)
+            run_to_rrd(run, rrd)
             paths.append(str(rrd.relative_to(out)))
     return sorted(paths)
 
 
-def _closed_rate(logs: Sequence[Path]) -> float:
-    """The closed-loop tick rate of the logs' scenario; every log must name one with a world."""
+def _closed_rate(logs: Sequence[Path], scenario: str = "") -> float:
+    """The closed-loop tick rate of the logs' scenario (``scenario`` where given); every log must
+    name one with a world."""
     from ..readers import open_log
-    from ..scenarios import closed_loop_for
+    from ..scenarios import get_scenario, scenarios
 
-    rates = {closed_loop_for(dict(open_log(path).metadata), 0)[0].rate_hz for path in logs}
+    if scenario:
+        return get_scenario(scenario).rate_hz
+    known = scenarios()
+    rates = set()
+    for path in logs:
+        name = str(open_log(path).metadata.get("scenario", ""))
+        if name not in known or known[name].closed_loop is None:
+            from ..scenarios import closed_loop_for
+
+            closed_loop_for({"scenario": name}, 0)  # raises the message naming what is known
+        rates.add(known[name].rate_hz)
     if len(rates) != 1:
         raise ValueError(f"closed loop over logs of scenarios with different rates: {sorted(rates)} Hz")
     return rates.pop()
@@ -162,10 +261,8 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
         raise FileNotFoundError(f"{d}: no metrics.parquet (run `replay compare` first)")
     df = pd.read_parquet(d / "metrics.parquet")
     design = json.loads((d / "design.json").read_text()) if (d / "design.json").is_file() else {}
-    info = {
-        m.name: {"unit": m.unit, "family": m.family, "direction": m.direction, "definition": m.definition}
-        for m in metrics().values()
-    }
+    _reload_plugins(design)
+    info = {**design.get("metric_info", {}), **{m.name: _info(m) for m in metrics().values()}}
     analysis = str(design.get("analysis", "auto"))
     summary = summarise(df, info, analysis) if len(df) else {"unit": "log_id", "pipelines": [], "metrics": {}}
     (d / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True, default=float) + "\n")
@@ -187,6 +284,18 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
     return write_documents(
         d, design, summary, figures, refs, _questionnaire(d), _sections(d, design, summary)
     )
+
+
+def _reload_plugins(design: dict) -> None:
+    """Import the plugins a comparison used, as recorded in its ``design.json``; a plugin that is
+    gone is said once (its metrics keep the unit, direction and definition stored with the design)."""
+    from ..plugins import PluginError, load_plugins
+
+    for rec in design.get("plugins", []):
+        try:
+            load_plugins([rec["load"]], env=False)
+        except PluginError as exc:
+            print(f"warning: plugin {rec.get('spec')} not loaded again: {exc}", file=sys.stderr)
 
 
 def _one_value_per_unit(df: pd.DataFrame, metric: str, unit: str) -> bool:

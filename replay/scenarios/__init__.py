@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..log import Log
+from ..plugins import PluginError, PluginFailure, Registry
 
 
 @dataclass(frozen=True)
@@ -21,12 +22,19 @@ class Scenario:
     closed_loop: Callable[[dict, int], tuple[Any, Any, dict]] | None = None
     rate_hz: float = 100.0
     max_s: float = 30.0
+    #: a recording of the study's own station, read through a mapping, in the scenario's canonical
+    #: streams; None for a log that is not one (``replay.prepare.prepare_log`` tries every scenario)
+    from_recording: Callable[[Log], Log | None] | None = None
+
+    @property
+    def builtin(self) -> bool:
+        return getattr(self.synthesize, "__module__", "").startswith("replay.")
 
 
-def scenarios() -> dict[str, Scenario]:
-    from . import assembly, comanipulation, cotransport, pick_and_place, reaching
+def _load_builtin() -> None:
+    from . import assembly, assembly_io, comanipulation, cotransport, pick_and_place, reaching
 
-    return {
+    builtin = {
         "assembly": Scenario(
             "assembly",
             "a person and a Kinova JACO2 at four workpieces with precedence constraints (issue #7)",
@@ -34,6 +42,7 @@ def scenarios() -> dict[str, Scenario]:
             assembly.closed_loop_setup,
             rate_hz=assembly.CONTROL_HZ,
             max_s=assembly.MAX_S,
+            from_recording=assembly_io.adopt,
         ),
         "comanipulation": Scenario(
             "comanipulation",
@@ -66,6 +75,50 @@ def scenarios() -> dict[str, Scenario]:
             reaching.closed_loop_setup,
         ),
     }
+    for name, scen in builtin.items():
+        REGISTRY.add(name, scen)
+
+
+def _adapt(name: str, obj: Any) -> Scenario:
+    """A spec names a ``Scenario``, or a function of no arguments that returns one."""
+    if callable(obj) and not isinstance(obj, Scenario):
+        try:
+            obj = obj()
+        except Exception as exc:
+            raise PluginFailure(name, "scenario", exc) from exc
+    if not isinstance(obj, Scenario):
+        raise PluginError(
+            f"{name}: a scenario spec names a replay.scenarios.Scenario, not a {type(obj).__name__}"
+        )
+    if obj.name != name and not REGISTRY.registered(obj.name):
+        REGISTRY.add(obj.name, obj)  # its logs name it by its own name: found again by that
+    return obj
+
+
+REGISTRY: Registry[Scenario] = Registry(
+    "scenarios",
+    "scenario",
+    _load_builtin,
+    _adapt,
+    how_to_add="name a Scenario as my_task.py:scenario or package.module:scenario, register one with "
+    "replay.scenarios.register_scenario in a --plugin module, or declare an entry point in the group "
+    "'hrc_replay.scenarios' (see docs/extending.md)",
+)
+
+
+def register_scenario(scenario: Scenario) -> Scenario:
+    """Register a user's scenario under its name (for a module loaded with ``--plugin``)."""
+    return REGISTRY.add(scenario.name, scenario)
+
+
+def scenarios() -> dict[str, Scenario]:
+    """Every known scenario by name."""
+    return REGISTRY.items()
+
+
+def get_scenario(name: str) -> Scenario:
+    """A scenario by name or spec."""
+    return REGISTRY.get(name)
 
 
 def synthesize_logs(
@@ -78,26 +131,30 @@ def synthesize_logs(
 ) -> Iterator[Log]:
     """Every (participant, trial) log of scenario ``name``, participants numbered from 1 and
     trials from ``first_trial``."""
-    known = scenarios()
-    if name not in known:
-        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(known)}")
+    scen = get_scenario(name)
     if participants < 1 or trials < 1:
         raise ValueError("--participants and --trials must be at least 1")
     for p in range(1, participants + 1):
         for t in range(first_trial, first_trial + trials):
-            yield known[name].synthesize(participant=p, trial=t, seed=seed, condition=condition)
+            yield scen.synthesize(participant=p, trial=t, seed=seed, condition=condition)
 
 
-def closed_loop_for(metadata: dict, seed: int) -> tuple[Scenario, Any, Any, dict]:
-    """The scenario of a log's metadata and its re-simulation: ``(scenario, world, human, task)``."""
-    name = str(metadata.get("scenario", ""))
-    known = scenarios()
-    if name not in known or known[name].closed_loop is None:
-        with_loop = ", ".join(k for k, v in known.items() if v.closed_loop is not None)
+def closed_loop_for(metadata: dict, seed: int, scenario: str = "") -> tuple[Scenario, Any, Any, dict]:
+    """The scenario of a log's metadata (or ``scenario``, a name or spec, where given) and its
+    re-simulation: ``(scenario, world, human, task)``."""
+    name = scenario or str(metadata.get("scenario", ""))
+    scen = get_scenario(name) if scenario else scenarios().get(name)
+    if scen is None or scen.closed_loop is None:
+        with_loop = ", ".join(k for k, v in scenarios().items() if v.closed_loop is not None)
         raise ValueError(
             f"closed loop needs a log of a scenario with a world and a human model ({with_loop}), "
             f"not {name or 'a log without a scenario'!r}"
         )
-    scen = known[name]
-    world, human, task = scen.closed_loop(dict(metadata), seed)
+    if scen.builtin:
+        world, human, task = scen.closed_loop(dict(metadata), seed)
+    else:
+        try:
+            world, human, task = scen.closed_loop(dict(metadata), seed)
+        except Exception as exc:  # the user's own scenario failed: a bug to show, not bad input
+            raise PluginFailure(name, "scenario", exc) from exc
     return scen, world, human, task

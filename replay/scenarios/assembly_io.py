@@ -43,6 +43,12 @@ def is_recorded(log: Log) -> bool:
     return wp is not None and any(c.startswith("poses[") for c in wp.columns)
 
 
+def adopt(log: Log) -> Log | None:
+    """``from_recorded(log)`` for a recorded station's log, None for any other (the scenario's
+    ``from_recording`` hook)."""
+    return from_recorded(log) if is_recorded(log) else None
+
+
 def from_recorded(log: Log, pieces: tuple[str, ...] | None = None) -> Log:
     """``log`` with the station's arrays as canonical assembly streams (see the module docstring);
     ``pieces`` names the workpieces (default WP1, WP2, …). Streams already canonical are kept."""
