@@ -143,6 +143,8 @@ class JobResult:
     error: str = ""
     out_dir: str = ""
     rows: list[dict] = field(default_factory=list)
+    #: where the error was raised in a plugin's own code: that plugin and its frames, else ""
+    plugin_traceback: str = ""
 
 
 @dataclass(frozen=True)
@@ -273,7 +275,19 @@ def run_job(
         write_atomic(folder / ROWS, json.dumps(rows, indent=1) + "\n")
         return JobResult(key, job, "ok", "", str(folder), rows)
     except Exception as exc:  # any failure of one job is that job's result, not the sweep's
-        return JobResult(key, job, "error", _one_line(exc), str(folder), [])
+        return JobResult(key, job, "error", _one_line(exc), str(folder), [], _plugin_traceback(exc))
+
+
+def _plugin_traceback(exc: BaseException) -> str:
+    """The plugin's own frames where ``exc`` came from a plugin's code (a bug to show), else ''."""
+    from .plugins import PluginFailure, blame, format_user_traceback
+
+    if isinstance(exc, PluginFailure) and exc.__cause__ is not None:
+        return f"{exc}\n{format_user_traceback(exc.__cause__)}"
+    found = blame(exc)
+    if found is None:
+        return ""
+    return f"plugin {found[0]!r} raised {_one_line(exc)}\n{format_user_traceback(exc)}"
 
 
 def _finished(job: Job, key: str, folder: Path, input_sha: str) -> JobResult | None:

@@ -15,12 +15,43 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from typer.core import TyperGroup
 
 from . import __version__
+from .plugins import PluginError, PluginFailure, blame, format_user_traceback, load_plugins
 from .readers import LogReadError
+
+GLOBAL_FLAGS = ("--debug",)
+GLOBAL_OPTIONS = ("--plugin",)
+
+
+class _Group(TyperGroup):
+    """The app's group: ``--plugin X`` and ``--debug`` are accepted anywhere on the line (before
+    or after the command), as the app's own options."""
+
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
+        front, rest, i = [], [], 0
+        while i < len(args):
+            a = args[i]
+            if a == "--":
+                rest += args[i:]
+                break
+            if a in GLOBAL_FLAGS:
+                front.append(a)
+            elif a in GLOBAL_OPTIONS and i + 1 < len(args):
+                front += [a, args[i + 1]]
+                i += 1
+            elif a.split("=", 1)[0] in GLOBAL_OPTIONS and "=" in a:
+                front.append(a)
+            else:
+                rest.append(a)
+            i += 1
+        return super().parse_args(ctx, front + rest)
+
 
 app = typer.Typer(
     name="replay",
+    cls=_Group,
     help="hrc-replay: offline log replay and evaluation for human-robot collaboration research.",
     no_args_is_help=True,
     add_completion=False,
@@ -29,21 +60,47 @@ app = typer.Typer(
 err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 EXIT_BAD_INPUT = 2
+EXIT_PLUGIN_BUG = 1
+_STATE = {"debug": False}
+
+
+def _bug_in_plugin(exc: BaseException) -> None:
+    """An exception raised in a user's plugin: what raised it, the plugin's own frames, exit 1."""
+    if isinstance(exc, PluginFailure):
+        err.print(f"error: {exc}", markup=False)
+        cause = exc.__cause__ or exc
+    else:
+        who = blame(exc)
+        plugin = who[0] if who else "?"
+        err.print(
+            f"error: plugin {plugin!r} raised {type(exc).__name__}: {' '.join(str(exc).split())}",
+            markup=False,
+        )
+        cause = exc
+    err.print(format_user_traceback(cause).rstrip(), markup=False)
+    err.print("(a bug in the plugin's code, not bad input; --debug shows the whole traceback)", markup=False)
+    raise typer.Exit(EXIT_PLUGIN_BUG)
 
 
 def friendly(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Bad input becomes one line and exit status 2, never a traceback."""
+    """Bad input becomes one line and exit status 2, never a traceback; an exception raised in a
+    plugin's code prints that code's frames and exits 1; ``--debug`` shows every traceback whole."""
 
     @wraps(fn)
     def run(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
-        except LogReadError as exc:
-            err.print(f"error: {exc}", markup=False)
-            raise typer.Exit(EXIT_BAD_INPUT) from None
-        except (ValueError, FileNotFoundError) as exc:
-            err.print(f"error: {exc}", markup=False)
-            raise typer.Exit(EXIT_BAD_INPUT) from None
+        except typer.Exit:
+            raise
+        except Exception as exc:
+            if _STATE["debug"]:
+                raise
+            if isinstance(exc, PluginFailure) or blame(exc) is not None:
+                _bug_in_plugin(exc)
+            if isinstance(exc, LogReadError | PluginError | ValueError | FileNotFoundError):
+                err.print(f"error: {exc}", markup=False)
+                raise typer.Exit(EXIT_BAD_INPUT) from None
+            raise
 
     return run
 
@@ -59,8 +116,19 @@ def main(
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
     ] = False,
+    plugin: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--plugin",
+            help="A module (dotted name or file.py) to import first, whose pipelines, metrics, scenarios... "
+            "register on import (repeatable; anywhere on the line; also HRC_REPLAY_PLUGINS, ':'-separated).",
+        ),
+    ] = None,
+    debug: Annotated[bool, typer.Option("--debug", help="Show the whole traceback of any error.")] = False,
 ) -> None:
     """hrc-replay: offline log replay and evaluation for human-robot collaboration research."""
+    _STATE["debug"] = debug
+    friendly(load_plugins)(plugin or [])
 
 
 PathArg = Annotated[
@@ -283,11 +351,21 @@ def list_pipelines(
     Console().print(t)
 
 
+PipelineOpt = Annotated[
+    str,
+    typer.Option(
+        "--pipeline",
+        "-p",
+        help="A name from `replay pipelines`, or a factory as my_controller.py:make or package.module:make.",
+    ),
+]
+
+
 @app.command()
 @friendly
 def run(
     log: PathArg,
-    pipeline: Annotated[str, typer.Option("--pipeline", "-p", help="A name from `replay pipelines`.")],
+    pipeline: PipelineOpt,
     out: Annotated[Path, typer.Option(help="Directory for outputs.parquet and manifest.json.")],
     seed: Annotated[int, typer.Option(help="Seed of the run's random generator.")] = 0,
     rate: Annotated[
@@ -306,25 +384,28 @@ def run(
     ] = None,
 ) -> None:
     """Replay a log through a pipeline (open loop) and save the run with its manifest."""
-    from .engine import run_open_loop
-    from .pipelines import make_pipeline, parse_params
-    from .readers import open_log
-    from .run import save_run
+    from .batch import Job, replay_job, save_job
+    from .pipelines import find_pipeline
 
-    pipe = make_pipeline(pipeline, **parse_params(param or []))
-    data = open_log(log, mapping=mapping)
-    from .scenarios import assembly_io
-
-    if assembly_io.is_recorded(data):  # a recorded assembly station read through its mapping
-        data = assembly_io.from_recorded(data)
-    if rate is None:
-        from .scenarios import scenarios
-
-        known = scenarios().get(str(data.metadata.get("scenario", "")))
-        rate = known.rate_hz if known is not None else 100.0
-    result = run_open_loop(data, pipe, rate_hz=rate, seed=seed)
-    manifest = save_run(result, out, inputs=[log] + ([mapping] if mapping else []))
+    find_pipeline(pipeline)  # a misspelt name or spec is reported as given, before it is made absolute
+    job = Job(
+        str(log),
+        pipeline,
+        seed,
+        rate or 0.0,
+        tuple(_pipeline_params(param).items()),
+        plugins=load_plugins(),
+        mapping=str(mapping or ""),
+    )
+    result = replay_job(job)
+    manifest = save_job(result, job, out)
     err.print(f"wrote {out}: {len(result.outputs['intent/probs'])} ticks; manifest {manifest}", markup=False)
+
+
+def _pipeline_params(items: list[str] | None) -> dict[str, Any]:
+    from .pipelines import parse_params
+
+    return parse_params(items or [])
 
 
 @app.command()
@@ -338,9 +419,10 @@ def view(
     robot: Annotated[
         str | None, typer.Option(help="panda, ur5 or kinova: draw its end effector from joints.")
     ] = None,
+    mapping: MappingOpt = None,
 ) -> None:
     """Write a rerun recording (.rrd) of a log or a run, with a default layout."""
-    from .readers import open_log
+    from .prepare import prepare_log
     from .run import load_run
     from .viz import log_to_rrd, run_to_rrd
 
@@ -348,7 +430,7 @@ def view(
         result = load_run(path, log)
         run_to_rrd(result, out)
     else:
-        log_to_rrd(open_log(path), out, robot=robot)
+        log_to_rrd(prepare_log(path, mapping).log, out, robot=robot)
     err.print(f"wrote {out}", markup=False)
 
 
@@ -359,7 +441,10 @@ def features(
     out: Annotated[Path, typer.Option(help="The table to write: .parquet or .csv.")],
     per: Annotated[str, typer.Option(help="One row per tick, window or segment.")] = "window",
     window_s: Annotated[float, typer.Option(help="Window length for --per window (s).")] = 0.16,
-    rate: Annotated[float, typer.Option(help="Control rate at which features are taken (Hz).")] = 125.0,
+    rate: Annotated[
+        float | None,
+        typer.Option(help="Control rate at which features are taken (Hz); default the log's scenario's."),
+    ] = None,
     labels: Annotated[
         Path | None, typer.Option(help="A label store: take segments from it instead of the log's own.")
     ] = None,
@@ -370,7 +455,7 @@ def features(
 
     from .atomic import atomic_path
     from .features import feature_table
-    from .readers import open_log
+    from .prepare import prepare_log
     from .report.compare import find_logs
 
     if out.suffix not in (".parquet", ".csv"):
@@ -380,7 +465,8 @@ def features(
     paths = [p for spec in logs for p in find_logs(spec)]
     tables = []
     for path in paths:
-        log = open_log(path)
+        prepared = prepare_log(path, rate_hz=rate)
+        log = prepared.log
         segments = None
         if labels is not None:
             from .labeling import LabelStore
@@ -388,7 +474,7 @@ def features(
             log_id = str(log.metadata.get("log_id") or path.stem)
             (doc,) = _saved_labels(LabelStore(labels), log_id, (annotator,))
             segments = doc.segments
-        tables.append(feature_table(log, rate, per, window_s, segments))
+        tables.append(feature_table(log, prepared.rate_hz, per, window_s, segments))
     table = pd.concat(tables, ignore_index=True)
     with atomic_path(out) as tmp:
         table.to_parquet(tmp, index=False) if out.suffix == ".parquet" else table.to_csv(tmp, index=False)
@@ -523,10 +609,16 @@ def compare(
         str | None, typer.Option(help="The scenario the logs come from (for the report).")
     ] = None,
     preset: Annotated[
-        str | None, typer.Option(help="Run a study's whole design (see `replay presets`).")
+        str | None, typer.Option(help="Run one of our studies' whole design (see `replay presets`).")
     ] = None,
-    participants: Annotated[int | None, typer.Option(help="With --preset: fewer participants.")] = None,
-    trials: Annotated[int | None, typer.Option(help="With --preset: fewer trials.")] = None,
+    study: Annotated[
+        str | None,
+        typer.Option(help="Run the whole design of a study file (study.toml) or a registered study."),
+    ] = None,
+    participants: Annotated[
+        int | None, typer.Option(help="With --preset/--study: fewer participants.")
+    ] = None,
+    trials: Annotated[int | None, typer.Option(help="With --preset/--study: fewer trials.")] = None,
     seeds: Annotated[int, typer.Option(help="Seeds per (log, pipeline): 0..N-1.")] = 1,
     closed_loop: Annotated[
         bool, typer.Option("--closed-loop", help="Re-simulate the world instead.")
@@ -540,27 +632,109 @@ def compare(
     scales: Annotated[
         Path | None, typer.Option(help="TOML of custom scales (items, reverse, min, max).")
     ] = None,
+    param: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--param",
+            "-P",
+            help="A pipeline's parameter as PIPELINE.NAME=VALUE (repeatable), PIPELINE as given to "
+            "--pipelines, e.g. -P my_controller.py:make.gain=0.2.",
+        ),
+    ] = None,
+    metric_names: Annotated[
+        str | None,
+        typer.Option(
+            "--metrics",
+            help="Comma-separated metric names, families or specs (my_metrics.py:fn); default every one.",
+        ),
+    ] = None,
+    mapping: MappingOpt = None,
+    rate: Annotated[
+        float | None, typer.Option(help="Tick rate (Hz); default each log's scenario's control rate.")
+    ] = None,
 ) -> None:
     """Every log against every pipeline with the same seeds; metrics, statistics and a report."""
-    from .report import find_logs, run_comparison, run_preset
+    from .report import find_logs, run_comparison
     from .report.compare import attach_questionnaire
+    from .study_run import run_study
 
     if questionnaire is not None:  # checked and stored first, so that the report includes it
         attach_questionnaire(out, questionnaire, scales)
 
     if executor not in ("serial", "dask"):
         raise ValueError(f"--executor must be serial or dask, not {executor!r}")
-    if preset:
-        md, page = run_preset(preset, out, participants, trials, executor, workers, scheduler)
+    if preset and study:
+        raise ValueError("compare takes --preset or --study, not both")
+    if preset or study:
+        md, page = run_study(preset or study, out, participants, trials, executor, workers, scheduler)
     else:
         if not logs or not pipelines:
-            raise ValueError("compare needs --logs and --pipelines (or --preset)")
-        design = {"scenario": scenario or ""}
+            raise ValueError("compare needs --logs and --pipelines (or --preset, or --study)")
         names = [p.strip() for p in pipelines.split(",") if p.strip()]
+        scen_name = _scenario_label(scenario) if scenario else ""
+        design = {"scenario": scen_name}
         md, page = run_comparison(
-            find_logs(logs), names, out, seeds, closed_loop, executor, workers, scheduler, design
+            find_logs(logs),
+            names,
+            out,
+            seeds,
+            closed_loop,
+            executor,
+            workers,
+            scheduler,
+            design,
+            params=_scoped_params(param, names),
+            metrics_chosen=metric_names,
+            scenario=scenario if closed_loop and scenario else "",
+            mapping=mapping,
+            rate_hz=rate,
         )
     err.print(f"wrote {md} and {page}", markup=False)
+    _job_errors(out)
+
+
+def _job_errors(out: Path) -> None:
+    """Say which jobs of a comparison failed (their results are written all the same); a job that
+    failed in a plugin's own code is a bug: its frames are shown and the exit status is 1."""
+    design = out / "design.json"
+    errors = json.loads(design.read_text()).get("errors", []) if design.is_file() else []
+    for e in errors[:5]:
+        err.print(f"warning: job {Path(e['log']).name} x {e['pipeline']} failed: {e['error']}", markup=False)
+    if len(errors) > 5:
+        err.print(
+            f"warning: ... and {len(errors) - 5} more failed jobs (design.json lists them)", markup=False
+        )
+    bugs = [e for e in errors if e.get("plugin_traceback")]
+    if bugs:
+        err.print(f"error: {bugs[0]['plugin_traceback'].rstrip()}", markup=False)
+        err.print("(a bug in the plugin's code, not bad input; the results of the other jobs are written)")
+        raise typer.Exit(EXIT_PLUGIN_BUG)
+
+
+def _scenario_label(scenario: str) -> str:
+    """A scenario's name (``--scenario`` may be a spec)."""
+    from .scenarios import get_scenario
+
+    return get_scenario(scenario).name
+
+
+def _scoped_params(items: list[str] | None, pipelines: list[str]) -> dict[str, dict[str, Any]]:
+    """``-P PIPELINE.NAME=VALUE`` items as parameters per pipeline. PIPELINE is one given to
+    --pipelines; NAME is the text after its last dot (a spec's path may hold dots too)."""
+    from .pipelines import parse_params
+
+    out: dict[str, dict[str, Any]] = {}
+    for item in items or []:
+        lhs, eq, value = item.partition("=")
+        pipe, dot, name = lhs.rpartition(".")
+        if not eq or not dot or not pipe or not name:
+            raise ValueError(
+                f"-P {item!r}: compare takes PIPELINE.NAME=VALUE (the pipeline as given to --pipelines)"
+            )
+        if pipe not in pipelines:
+            raise ValueError(f"-P {item!r}: {pipe!r} is not one of --pipelines ({', '.join(pipelines)})")
+        out.setdefault(pipe, {}).update(parse_params([f"{name}={value}"]))
+    return out
 
 
 @app.command()
@@ -576,16 +750,43 @@ def report(
 
 
 @app.command()
-def presets() -> None:
-    """The study presets `replay compare --preset` knows, with their designs."""
-    from .report import PRESETS
+@friendly
+def presets(
+    show: Annotated[
+        str | None,
+        typer.Option(help="Print this study's file (a name or a .toml path), to start yours from a copy."),
+    ] = None,
+) -> None:
+    """The studies `replay compare --preset/--study` knows, with their designs."""
+    from .study import studies, study_text
 
-    for p in PRESETS.values():
-        loop = "closed loop" if p.closed_loop else "open loop"
-        print(
-            f"{p.name}: {p.summary}; {p.participants} participants x {p.trials} trials, "
-            f"{', '.join(p.pipelines)}, {loop}"
-        )
+    if show:
+        sys.stdout.write(study_text(show))
+        return
+    for s in studies().values():
+        print(s.describe())
+
+
+new_app = typer.Typer(
+    help="Write the skeleton of a plugin of one's own, with a test beside it.", no_args_is_help=True
+)
+app.add_typer(new_app, name="new")
+
+
+@new_app.command("pipeline")
+@friendly
+def new_pipeline(
+    name: Annotated[str, typer.Argument(help="The file's name without .py (letters, digits, _).")],
+    out: Annotated[Path, typer.Option(help="The folder to write NAME.py and test_NAME.py into.")] = Path("."),
+) -> None:
+    """Write NAME.py (an intent model, a controller and the factory `make`) and test_NAME.py beside it."""
+    from .scaffold import write_pipeline
+
+    module, test = write_pipeline(name, out)
+    err.print(f"wrote {module} and {test}", markup=False)
+    err.print(
+        f"next: python -m pytest {test}; replay run LOG -p {module}:make --out out/{name}", markup=False
+    )
 
 
 LabelsDir = Annotated[Path, typer.Option(help="The label store's directory.")]
@@ -729,7 +930,7 @@ def label_import(
     """Add a CSV or Label Studio file of segments to the store as a new version of one annotator's labels."""
     from dataclasses import replace
 
-    from .labeling import LABEL_SETS, LabelStore, validate
+    from .labeling import LabelStore, get_label_set, validate
     from .labeling.interchange import read_segments_csv
     from .labeling.label_studio import read_label_studio
 
@@ -740,9 +941,7 @@ def label_import(
     else:
         raise ValueError(f"--format must be csv or label-studio, not {fmt!r}")
     segs = [replace(s, annotator=annotator) for s, _ in pairs]
-    if label_set is not None and label_set not in LABEL_SETS:
-        raise ValueError(f"unknown label set {label_set!r}; known: {', '.join(LABEL_SETS)}")
-    problems = validate(segs, LABEL_SETS.get(label_set or ""))
+    problems = validate(segs, get_label_set(label_set) if label_set else None)
     if problems:
         raise ValueError(
             f"{src}: {problems[0]}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
@@ -803,7 +1002,7 @@ def label_suggest(
     ] = None,
 ) -> None:
     """Pre-label a log from its ground truth, a run's predictions or change points; saved as suggestions."""
-    from .labeling import LABEL_SETS, LabelStore, validate
+    from .labeling import LabelStore, get_label_set, validate
     from .labeling import suggest as sg
     from .readers import open_log
 
@@ -813,9 +1012,8 @@ def label_suggest(
     store, log_id = LabelStore(labels), _log_id(data, log)
     current = store.load(log_id, annotator)
     set_name = label_set or current.label_set or "comanipulation"
-    if set_name not in LABEL_SETS:
-        raise ValueError(f"unknown label set {set_name!r}; known: {', '.join(LABEL_SETS)}")
-    names = LABEL_SETS[set_name].names
+    chosen_set = get_label_set(set_name)
+    names = chosen_set.names
     if source == "ground-truth":
         segs = sg.from_log_segments(data, of)
         segs = [s for s in segs if s.end_ns - s.start_ns >= (min_s or 0.0) * 1e9]
@@ -836,7 +1034,7 @@ def label_suggest(
             n_bkps=n_bkps,
             min_s=0.5 if min_s is None else min_s,
         )
-    problems = validate(segs, LABEL_SETS[set_name])
+    problems = validate(segs, chosen_set)
     if problems:
         raise ValueError(f"suggestions from {source}: {problems[0]}")
     doc = sg.add_suggestions(current, segs, set_name)

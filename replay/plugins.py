@@ -79,8 +79,9 @@ _USER_SOURCES: dict[Path, str] = {}  # a plugin's file or package folder -> the 
 def _note_source(module: ModuleType, plugin: str) -> None:
     """Remember where a plugin's code lies, to tell its frames in a traceback from ours."""
     name = getattr(module, "__name__", "")
-    if name == "replay" or name.startswith("replay."):
-        return
+    top_name = name.split(".")[0]
+    if top_name == "replay" or top_name in sys.stdlib_module_names or top_name == "builtins":
+        return  # our own code, or an object of a standard class (a Path) named by an entry point
     top = sys.modules.get(name.split(".")[0], module)
     file = getattr(top, "__file__", None)
     if not file:
@@ -117,25 +118,42 @@ def file_module_name(path: str | Path) -> str:
     return f"{FILE_MODULE_PREFIX}{stem}_{digest}"
 
 
+_IMPORTED: dict[str, str] = {}  # a file plugin's module name -> its source's sha256 when imported
+_RELOADING: list[str] = []  # file plugins being imported again: their registrations replace the old
+
+
 def import_file(path: str | Path) -> ModuleType:
-    """Import a Python file as a module (once per process), under :func:`file_module_name`."""
+    """Import a Python file as a module, under :func:`file_module_name`: once per process, and again
+    when its source has changed since (a long-lived Dask worker must run the code a job's key names)."""
     p = Path(path).expanduser().resolve()
     if not p.is_file():
         raise PluginError(f"{path}: no such plugin file")
     name = file_module_name(p)
-    if name in sys.modules:
+    sha = source_sha256(p)
+    if name in sys.modules and _IMPORTED.get(name) == sha:
         return sys.modules[name]
+    again = name in sys.modules
     spec = importlib.util.spec_from_file_location(name, p)
     if spec is None or spec.loader is None:
         raise PluginError(f"{path}: cannot be imported as a Python module")
     module = importlib.util.module_from_spec(spec)
+    old = sys.modules.get(name)
     sys.modules[name] = module  # before executing: dataclasses and pickle look the module up
     _USER_SOURCES.setdefault(p, str(path))
+    if again:
+        _RELOADING.append(name)
     try:
         spec.loader.exec_module(module)
     except Exception as exc:
-        del sys.modules[name]
+        if old is not None:
+            sys.modules[name] = old
+        else:
+            del sys.modules[name]
         raise PluginFailure(str(path), "plugin file", exc) from exc
+    finally:
+        if again:
+            _RELOADING.remove(name)
+    _IMPORTED[name] = sha
     return module
 
 
@@ -162,7 +180,10 @@ def load_spec(spec: str) -> Any:
         raise PluginError(f"{spec!r} is not a spec: write package.module:attr or path/to/file.py:attr")
     if m["target"].endswith(".py") and not Path(m["target"]).expanduser().is_file():
         raise PluginError(f"{spec}: no such file {m['target']}")  # the spec named, not the file alone
-    obj: Any = import_module(m["target"])
+    try:
+        obj: Any = import_module(m["target"])
+    except PluginError as exc:  # a module that is not there: the line names the spec too
+        raise PluginError(f"{spec}: {exc}") from None
     for part in m["attr"].split("."):
         if not hasattr(obj, part):
             raise PluginError(f"{spec}: {m['target']} has no attribute {part!r}")
@@ -194,10 +215,11 @@ def load_plugins(targets: Iterable[str] = (), env: bool = True) -> list[str]:
     for target in names:
         target = target.strip()
         key = str(Path(target).expanduser().resolve()) if target.endswith(".py") else target
-        if key in _LOADED:
+        if key in _LOADED and not key.endswith(".py"):
             continue
-        import_module(key)
-        _LOADED.append(key)
+        import_module(key)  # a file again: imported anew where its source changed
+        if key not in _LOADED:
+            _LOADED.append(key)
     return list(_LOADED)
 
 
@@ -249,8 +271,9 @@ class Registry(Generic[T]):
         return name in self._items
 
     def add(self, name: str, obj: T) -> T:
-        """Register ``obj`` under ``name``; a second registration of a name is an error."""
-        if name in self._items and self._items[name] is not obj:
+        """Register ``obj`` under ``name``; a second registration of a name is an error (but for a
+        plugin file imported again because its source changed: its new objects replace the old)."""
+        if name in self._items and self._items[name] is not obj and not _RELOADING:
             raise ValueError(f"{self.what} {name!r} is registered twice")
         self._items[name] = obj
         return obj
@@ -323,14 +346,21 @@ class Registry(Generic[T]):
 
 def _distribution(module: str) -> dict[str, str]:
     """The installed distribution that provides the top-level package of ``module``, or {}."""
+    return dict(_top_distribution(module.split(".")[0], tuple(sys.path)))
+
+
+@functools.lru_cache(maxsize=64)
+def _top_distribution(top: str, path: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
+    # cached: packages_distributions() reads every installed distribution's file list (a quarter
+    # of a second in our environment), and a sweep asks for each job's plugins several times
     from importlib.metadata import PackageNotFoundError, packages_distributions, version
 
-    for dist in packages_distributions().get(module.split(".")[0], []):
+    for dist in packages_distributions().get(top, []):
         try:
-            return {"name": dist, "version": version(dist)}
+            return (("name", dist), ("version", version(dist)))
         except PackageNotFoundError:
             continue
-    return {}
+    return ()
 
 
 def source_of(spec: str) -> Path | None:
@@ -348,13 +378,16 @@ def source_of(spec: str) -> Path | None:
     )
 
 
-_SHA: dict[Path, str] = {}
+_SHA: dict[tuple[Path, int, int], str] = {}
 
 
 def source_sha256(path: Path) -> str:
-    if path not in _SHA:
-        _SHA[path] = hashlib.sha256(path.read_bytes()).hexdigest()
-    return _SHA[path]
+    """sha256 of a source file, hashed again whenever its modification time or size changes."""
+    st = path.stat()
+    key = (path, st.st_mtime_ns, st.st_size)
+    if key not in _SHA:
+        _SHA[key] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return _SHA[key]
 
 
 @functools.lru_cache(maxsize=32)

@@ -58,10 +58,16 @@ def make_registered(gain=0.25):
 '''
 
 
-@pytest.fixture(scope="module")
-def registering(tmp_path_factory) -> Path:
-    """A plugin module that registers a pipeline on import (imported once: names are unique)."""
-    path = tmp_path_factory.mktemp("plugin") / "registering_ctl.py"
+@pytest.fixture()
+def registering(tmp_path, monkeypatch) -> Path:
+    """A plugin module that registers a pipeline on import, into a copy of the registry that is
+    put back after the test (so no other test sees its pipeline)."""
+    from replay.pipelines import REGISTRY
+
+    REGISTRY.names()  # our own pipelines registered first, so that the copy holds them
+    monkeypatch.setattr(REGISTRY, "_items", dict(REGISTRY._items))
+    monkeypatch.setattr(plugins, "_LOADED", list(plugins._LOADED))  # nor later jobs carry it
+    path = tmp_path / f"registering_{tmp_path.name[-8:].replace('-', '_')}.py"
     path.write_text(REGISTERING)
     return path
 

@@ -138,7 +138,13 @@ def run_comparison(
     )
     rows = [r for res in sweep.results for r in res.rows]
     errors = [
-        {"log": res.job.log, "pipeline": res.job.pipeline, "seed": res.job.seed, "error": res.error}
+        {
+            "log": res.job.log,
+            "pipeline": res.job.pipeline,
+            "seed": res.job.seed,
+            "error": res.error,
+            **({"plugin_traceback": res.plugin_traceback} if res.plugin_traceback else {}),
+        }
         for res in sweep.results
         if res.status == "error"
     ]

@@ -120,6 +120,17 @@ def metric_table(summary: dict[str, Any], family: str) -> list[list[str]]:
     return rows
 
 
+def definitions(summary: dict[str, Any], family: str) -> list[str]:
+    """One Markdown line per metric of ``family`` that has a definition: its unit, its direction and
+    its definition (a plugin's metric too, from ``design.json`` when the plugin is gone)."""
+    out = []
+    for name, info in summary["metrics"].items():
+        if info.get("family") == family and info.get("definition"):
+            how = ", ".join(x for x in (info.get("unit", ""), info.get("direction", "")) if x)
+            out.append(f"- **{name}** ({how}): {info['definition']}")
+    return out
+
+
 HEAD = ["metric", "unit", "pipeline", "n", "mean", "SEM", "95 % CI", "test", ""]
 #: the analyses a design may ask for instead of the automatic choice (``summary.test_between``)
 ANALYSES = {
@@ -227,8 +238,13 @@ def write_documents(
         htm.append("<p>" + html.escape(md[-1]) + "</p>")
     for fam in families:
         rows = metric_table(summary, fam)
-        md += ["", f"## {fam or 'other'}", "", _md_table(rows), ""]
-        htm += [f"<h2>{html.escape(fam or 'other')}</h2>", _html_table(rows), "<div>"]
+        defs = definitions(summary, fam)
+        md += ["", f"## {fam or 'other'}", "", _md_table(rows), "", *defs, *([""] if defs else [])]
+        htm += [f"<h2>{html.escape(fam or 'other')}</h2>", _html_table(rows)]
+        if defs:  # the same lines, without the Markdown bold
+            htm.append("<ul>" + "".join(f"<li>{html.escape(d[2:].replace('**', ''))}</li>" for d in defs))
+            htm.append("</ul>")
+        htm.append("<div>")
         for name, info in summary["metrics"].items():
             if info.get("family") != fam:
                 continue
