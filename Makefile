@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 TORCH  ?= 2.13.0
 
-.PHONY: demo test bench lint fixtures clean
+.PHONY: demo test bench lint docs fixtures clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# the CPU build of torch first: left to resolve `torch>=2.13` alone, pip takes a CUDA build of GBs
 	$(PY) -m pip install --quiet 'torch==$(TORCH)'
-	$(PY) -m pip install --quiet -e '.[dev,learn]'
+	$(PY) -m pip install --quiet -e '.[dev,learn,docs]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -28,13 +28,21 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/replay bench --out benchmarks/latest.json
 
+# ruff, and the layers of pyproject.toml's import-linter contracts (readers know nothing above the
+# log, generic code names no study, ...)
 lint: $(STAMP)
-	$(VENV)/bin/ruff check replay tests
-	$(VENV)/bin/ruff format --check replay tests
+	$(VENV)/bin/ruff check replay tests examples benchmarks
+	$(VENV)/bin/ruff format --check replay tests examples benchmarks
+	$(VENV)/bin/lint-imports
+
+# the documentation site (mkdocs.yml) in strict mode, so any warning (a broken link, a name that is
+# gone from the code) fails it; offline, into site/. NO_MKDOCS_2_WARNING quiets Material's banner.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
 
 fixtures: $(STAMP)
-	$(PY) -m replay.synthetic fixtures
+	$(PY) -m replay.testing.synthetic fixtures
 	$(VENV)/bin/replay synth reaching --out fixtures/reaching --participants 2 --trials 2 --seed 0
 
 clean:
-	rm -rf $(VENV) demo-out .pytest_cache .ruff_cache
+	rm -rf $(VENV) demo-out site .pytest_cache .ruff_cache

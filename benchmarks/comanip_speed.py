@@ -11,7 +11,7 @@
    (world.observe, human.act, pipeline.step, world.step; the rest is the engine's recording).
 
 Without ``--model`` a Random Forest of the study's larger size (50 trees, depth 10) is trained
-on 2 participants' training trials first (``replay.bench_comanipulation.train_model``). Every
+on 2 participants' training trials first (``replay.studies.comanipulation.bench.train_model``). Every
 figure is the best of ``--repeats`` runs (the machines are shared; the best is the least
 disturbed).
 """
@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.bench_comanipulation import long_log, train_model
 from replay.engine import run_closed_loop, run_open_loop
 from replay.pipelines import make_pipeline
 from replay.pipelines.base import Context
-from replay.scenarios.comanipulation import closed_loop_setup
+from replay.studies.comanipulation.bench import long_log, train_model
+from replay.studies.comanipulation.scenario import closed_loop_setup
 
 MODES = ("comanip-ml", "comanip-rb", "comanip-unyielding", "comanip-passive")
 

@@ -2,7 +2,7 @@
 
 Run: ``.venv/bin/python benchmarks/label_page.py [--repeats 7] [--out benchmarks/label_page.json]``.
 
-The log is ``replay.synthetic.comanipulation_like(duration_s=600)`` (``human/wrench`` and
+The log is ``replay.testing.synthetic.comanipulation_like(duration_s=600)`` (``human/wrench`` and
 ``robot/wrench``, 6 columns each at 1 kHz: 7.2 M values; a 100 Hz ``object/pose``), written
 as MCAP and served by ``replay.labeling.server`` with all 12 wrench columns plotted. Each
 repeat opens the page in a fresh browser context and reads the page's own mark of its first
@@ -33,7 +33,7 @@ from replay.labeling.browser import CHROMIUM_ARGS  # noqa: E402
 from replay.labeling.logview import Panel  # noqa: E402
 from replay.labeling.server import make_server  # noqa: E402
 from replay.readers.writers import write_mcap  # noqa: E402
-from replay.synthetic import comanipulation_like  # noqa: E402
+from replay.testing.synthetic import comanipulation_like  # noqa: E402
 
 CHROMIUM = str(_CHROMIUM)
 ARGS = list(CHROMIUM_ARGS)

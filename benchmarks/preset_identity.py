@@ -33,17 +33,18 @@ PARTICIPANTS, TRIALS = 2, 2
 
 
 def preset_names() -> list[str]:
-    from replay.report import PRESETS
+    from replay.study import studies
 
-    return sorted(PRESETS)
+    return sorted(n for n, s in studies().items() if s.logs is None)
 
 
 def run_one(name: str, root: Path) -> str:
-    from replay.report import PRESETS, run_preset
+    from replay.study import get_study
+    from replay.study_run import run_study
 
     out = root / name
-    p = PRESETS[name]
-    run_preset(name, out, min(PARTICIPANTS, p.participants), min(TRIALS, p.trials), progress=False)
+    p = get_study(name)
+    run_study(name, out, min(PARTICIPANTS, p.participants), min(TRIALS, p.trials), progress=False)
     return hashlib.sha256((out / "metrics.parquet").read_bytes()).hexdigest()
 
 

@@ -102,7 +102,7 @@ class Job:
         for kind, name in (("pipelines", self.pipeline), ("scenarios", self.scenario)):
             # a plugin named by its entry point: its source and distribution, as for a spec
             target = entry_point_target(kind, name) if name and not is_spec(name) else None
-            if target:
+            if target and not target.startswith("replay."):  # ours: the package version says it
                 out.append({**provenance(target), "entry_point": name})
         return out
 
@@ -198,10 +198,16 @@ def plan(
 
 
 def default_evaluate(run: Run) -> list[dict]:
-    """The demo's one row per run: who and what, and the intent metrics."""
-    from .demo import outcome
-
-    return [outcome(run)]
+    """One row per run: who and what, and how many ticks (``run_comparison`` passes the metrics)."""
+    return [
+        {
+            "log_id": run.log_id,
+            "pipeline": run.config.pipeline,
+            "mode": run.config.mode,
+            "seed": run.config.seed,
+            "ticks": len(run.outputs["intent/goal"]) if "intent/goal" in run.outputs else 0,
+        }
+    ]
 
 
 def _plain(rows: list[dict] | dict) -> list[dict]:
@@ -545,7 +551,9 @@ def bench_sweep(
     from concurrent.futures import ProcessPoolExecutor
 
     from .readers.writers import write_mcap
-    from .scenarios.reaching import synthesize
+    from .scenarios import get_scenario
+
+    synthesize = get_scenario("reaching").synthesize  # the baselines' task: our quickest trials
 
     spawn = multiprocessing.get_context("spawn")  # as Dask's workers: no fork of a threaded process
     with (

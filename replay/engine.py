@@ -13,13 +13,20 @@ in sorted name order. Ticks run from the first sample of any input stream to the
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
 from .log import TWIST_COLUMNS, WRENCH_COLUMNS, WRENCH_UNITS, Event, Log, Stream
-from .pipelines.base import Command, Context, Intent, Observation, Pipeline
+from .pipelines.base import (
+    BatchPipeline,
+    Command,
+    Context,
+    Intent,
+    Observation,
+    ObservationBlock,
+    Pipeline,
+)
 from .run import Run, RunConfig
 
 
@@ -40,19 +47,6 @@ def scenario_from_log(log: Log) -> dict[str, Any]:
             objects.setdefault(parts[1], [float(v) for v in s.values[0, :3]])
     scenario["objects"] = dict(sorted(objects.items()))
     return scenario
-
-
-@dataclass(frozen=True)
-class ObservationBlock:
-    """Every tick's observations at once, for pipelines with a vectorised path.
-
-    ``values[name]`` is (T, C) with NaN rows before the stream's first sample;
-    ``stamp_ns[name]`` is (T,) with -1 there.
-    """
-
-    ticks: np.ndarray
-    values: Mapping[str, np.ndarray]
-    stamp_ns: Mapping[str, np.ndarray]
 
 
 def observe_block(log: Log, names: Sequence[str], ticks: np.ndarray) -> ObservationBlock:
@@ -149,8 +143,8 @@ def run_open_loop(
 ) -> Run:
     """Replay ``log`` through ``pipeline``: what would it have decided at every tick?
 
-    A pipeline that offers ``batch(block, ctx)`` is run on all ticks at once when
-    ``vectorised``; the tests show it equals the step-by-step path.
+    A pipeline that offers ``batch(block, ctx)`` (a ``BatchPipeline``) is run on all ticks at once
+    when ``vectorised``; the tests show it equals the step-by-step path.
     """
     dt = tick_ns(rate_hz)
     scenario = dict(scenario) if scenario is not None else scenario_from_log(log)
@@ -160,18 +154,17 @@ def run_open_loop(
     block = observe_block(log, pipeline.inputs, ticks)
     goals = tuple(scenario.get("objects", {}))
     rec = _Recorder(ticks, goals)
-    batch = getattr(pipeline, "batch", None)
-    if vectorised and batch is not None:
-        result = batch(block, ctx)
+    if vectorised and isinstance(pipeline, BatchPipeline):
+        result = pipeline.batch(block, ctx)
         rec.probs[:], rec.twist[:], rec.target[:], rec.target_id[:] = (
-            result["probs"],
-            result["twist"],
-            result["target"],
-            result["target_id"],
+            result.probs,
+            result.twist,
+            result.target,
+            result.target_id,
         )
-        if "wrench" in result:
-            rec.wrench[:] = result["wrench"]
-        rec.debug = dict(result.get("debug", {}))
+        if result.wrench is not None:
+            rec.wrench[:] = result.wrench
+        rec.debug = dict(result.debug)
     else:
         names = list(block.values)
         for i, t in enumerate(ticks):
@@ -195,24 +188,29 @@ def run_open_loop(
 # -- closed loop ---------------------------------------------------------------------------
 
 
-class World(Protocol):
-    """A study's task: objects, robot, sensors. ``WorldState`` values are copyable."""
-
-    def reset(self, ctx: Context) -> Any: ...
-
-    def observe(self, state: Any) -> Observation: ...
-
-    def step(self, state: Any, command: Command, human: Any, dt_ns: int) -> Any: ...
-
-    def done(self, state: Any) -> bool: ...
+StateT = TypeVar("StateT")  # a scenario's world state: a value (copyable), as in Waymax
+ActionT = TypeVar("ActionT")  # what its human model does at a tick (hand motion, force, choices)
 
 
-class HumanModel(Protocol):
-    """A synthetic participant."""
+class World(Protocol[StateT, ActionT]):
+    """A study's task: objects, robot, sensors, stepped explicitly (Gymnasium's way). Each scenario
+    types its own state and human action, e.g. ``World[WorldState, HumanAction]``."""
+
+    def reset(self, ctx: Context) -> StateT: ...
+
+    def observe(self, state: StateT) -> Observation: ...
+
+    def step(self, state: StateT, command: Command, human: ActionT, dt_ns: int) -> StateT: ...
+
+    def done(self, state: StateT) -> bool: ...
+
+
+class HumanModel(Protocol[ActionT]):
+    """A synthetic participant: ``act`` gives the scenario's human action at each tick."""
 
     def reset(self, ctx: Context) -> None: ...
 
-    def act(self, t_ns: int, obs: Observation) -> Any: ...
+    def act(self, t_ns: int, obs: Observation) -> ActionT: ...
 
 
 def run_closed_loop(

@@ -18,6 +18,10 @@ from typing import Any
 
 import numpy as np
 
+#: The epoch of synthesised logs (2026-01-01T00:00:00Z, in ns): their stamps look like recorded
+#: ones, and every scenario's trials share it.
+EPOCH_NS = 1_767_225_600_000_000_000
+
 #: Columns of the canonical stream kinds (see docs/architecture.md).
 WRENCH_COLUMNS = ("fx", "fy", "fz", "tx", "ty", "tz")
 WRENCH_UNITS = ("N", "N", "N", "N·m", "N·m", "N·m")

@@ -1,12 +1,16 @@
 """The one registry mechanism: registered names, entry points and ``module:attr`` / ``file.py:attr`` specs.
 
-Every extension point of the workbench (pipelines, metrics, scenarios, studies, label sets and
-rerun view hooks) is a :class:`Registry`. A name is found, in this order:
+Every extension point of the workbench (pipelines, metrics, scenarios, studies, label sets,
+rerun view hooks, bench sections and demos: the groups ``hrc_replay.pipelines``, ``.metrics``,
+``.scenarios``, ``.studies``, ``.label_sets``, ``.views``, ``.bench``, ``.demos``) is a
+:class:`Registry`. A name is found, in this order:
 
-1. registered in this process with the registry's decorator (our own modules, ``--plugin`` modules,
-   ``HRC_REPLAY_PLUGINS``);
-2. an entry point of the group ``hrc_replay.<kind>`` of any installed distribution, loaded only when
-   its name is asked for (or when the whole list is);
+1. registered in this process with the registry's decorator (``--plugin`` modules,
+   ``HRC_REPLAY_PLUGINS``, modules named by entry points);
+2. an entry point of the group ``hrc_replay.<kind>`` of any installed distribution (ours are
+   declared in our own pyproject.toml, as an outside package's would be), loaded only when its
+   name is asked for, or when the whole list is; an entry point naming a module (no ``:attr``) is
+   imported to learn the names it registers;
 3. a spec: ``package.module:attr`` or ``path/to/file.py:attr``. A file is imported under a module
    name derived from its absolute path, so the same file is the same module in every process,
    which is what lets a Dask worker unpickle what it made.
@@ -239,6 +243,19 @@ class Found(Generic[T]):
     origin: str  # "registered", "entry point <dist>" or "spec"
 
 
+def instance_of(cls: type[T]) -> Callable[[str, Any], T]:
+    """An ``adapt`` for a registry whose entries are instances of ``cls``: anything else named by an
+    entry point or spec is a one-line error saying what was expected."""
+
+    def adapt(name: str, obj: Any) -> T:
+        if isinstance(obj, cls):
+            return obj
+        where = f"{cls.__module__}.{cls.__qualname__}"
+        raise PluginError(f"{name}: names a {type(obj).__name__}, where a {where} is expected")
+
+    return adapt
+
+
 class Registry(Generic[T]):
     """Named objects of one kind, found by name, entry point (group ``hrc_replay.<kind>``) or spec.
 
@@ -285,10 +302,18 @@ class Registry(Generic[T]):
             self._builtin()
 
     def _entry_points(self) -> dict[str, Any]:
-        return {ep.name: ep for ep in entry_points(group=self.group)}
+        """Entry points that name one object (``module:attr``), by name."""
+        return {ep.name: ep for ep in entry_points(group=self.group) if ":" in ep.value}
+
+    def _load_modules(self) -> None:
+        """Import the entry points that name a module: it registers its objects on import (a study's
+        pipelines or metrics module), so the names it holds are known only then."""
+        for ep in entry_points(group=self.group):
+            if ":" not in ep.value:
+                self._load_entry(ep)
 
     def _load_entry(self, ep: Any) -> None:
-        if ep.name in self._entry_done or ep.name in self._items:
+        if ep.name in self._entry_done or (":" in ep.value and ep.name in self._items):
             return
         self._entry_done.add(ep.name)
         try:
@@ -306,13 +331,16 @@ class Registry(Generic[T]):
             self.add(ep.name, self._adapt(ep.name, obj))
 
     def names(self) -> list[str]:
-        """Every known name: registered ones and installed entry points, sorted."""
+        """Every known name: registered ones (modules named by entry points imported first) and the
+        entry points that name one object (not imported), sorted."""
         self._ensure_builtin()
+        self._load_modules()
         return sorted({*self._items, *self._entry_points()})
 
     def items(self) -> dict[str, T]:
         """Every known object by name, entry points loaded."""
         self._ensure_builtin()
+        self._load_modules()
         for ep in self._entry_points().values():
             self._load_entry(ep)
         return dict(sorted(self._items.items()))
@@ -331,6 +359,9 @@ class Registry(Generic[T]):
             self._load_entry(eps[name])
             if name in self._items:
                 return Found(name, self._items[name], f"entry point {eps[name].value}")
+        self._load_modules()
+        if name in self._items:
+            return Found(name, self._items[name], "registered")
         if is_spec(name):
             obj = self._adapt(name, load_spec(name))
             return Found(name, obj, "spec")
@@ -427,6 +458,7 @@ __all__ = [
     "file_module_name",
     "format_user_traceback",
     "import_file",
+    "instance_of",
     "is_spec",
     "load_plugins",
     "load_spec",

@@ -104,7 +104,7 @@ import numpy as np
 import pytest
 from replay.engine import run_open_loop
 from replay.plugins import load_spec
-from replay.scenarios.reaching import synthesize
+from replay.scenarios import get_scenario
 
 # the pipeline's file beside this one, loaded as `replay run -p $name.py:make` loads it
 make = load_spec(f"{Path(__file__).with_name('$name.py')}:make")
@@ -112,7 +112,7 @@ make = load_spec(f"{Path(__file__).with_name('$name.py')}:make")
 
 @pytest.fixture(scope="module")
 def log():
-    return synthesize(participant=1, trial=1, seed=0)
+    return get_scenario("reaching").synthesize(participant=1, trial=1, seed=0)
 
 
 def test_it_commands_every_tick_within_its_speed_limit(log):

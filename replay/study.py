@@ -6,7 +6,7 @@ analysis and the published figures and findings to check. Our own studies are st
 (``replay/studies/<study>/*.toml``), found by name through the entry-point group
 ``hrc_replay.studies`` like any user's; a path to a ``.toml`` file works wherever a study is named.
 
-The keys (README, "Study files"). Required: ``name``, ``[[pipelines]]`` and, for synthesised
+The keys (docs/study-files.md). Required: ``name``, ``[[pipelines]]`` and, for synthesised
 trials, ``scenario``, ``participants`` and ``trials``::
 
     name, summary, scenario          # scenario: a registered name or a spec
@@ -26,7 +26,7 @@ trials, ``scenario``, ``participants`` and ``trials``::
 Paths (the logs' glob, the mapping, ``file.py:attr`` specs) are relative to the study file's
 folder. A mistake is one line naming the file, the key and the problem (:class:`StudyError`);
 an unknown key is a mistake, so that a typo is never silently ignored. Running one is
-``replay.study_run.run_study`` (also importable from here).
+``replay.study_run.run_study``.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from .plugins import PluginError, PluginFailure, Registry, is_spec
 
@@ -63,11 +63,23 @@ class PipelineChoice:
     params: dict[str, Any] = field(default_factory=dict)
 
 
+class TrainingStep(Protocol):
+    """A study's step before the comparison (named by spec in ``[training] step``): it trains on
+    ``participants`` x ``trials`` trials it makes itself, writes everything under ``out`` (the study's
+    ``train/`` folder), and returns each pipeline's extra parameters (the trained models' paths) and
+    what the design records (a ``"sections"`` list of ``{"title", "file"}`` puts its tables in the
+    report)."""
+
+    def __call__(
+        self, out: Path, participants: int, trials: int, progress: bool = True
+    ) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]: ...
+
+
 @dataclass(frozen=True)
 class Training:
     """A step run before the comparison: ``step(out, participants, trials, progress)`` returns the
     pipelines' extra parameters (trained models) and what the design records
-    (``replay.report.training``)."""
+    (``replay.studies.comanipulation.training``)."""
 
     step: str
     participants: int
@@ -382,7 +394,7 @@ REGISTRY: Registry[Study] = Registry(
     None,  # ours are entry points too (pyproject.toml), found exactly as a user's
     _adapt,
     how_to_add="name a study file (path/to/study.toml), or declare an entry point in the group "
-    "'hrc_replay.studies' naming a replay.study.StudyFile (see README, 'Study files')",
+    "'hrc_replay.studies' naming a replay.study.StudyFile (see docs/study-files.md)",
 )
 
 
@@ -414,18 +426,6 @@ def study_text(study: str | Path | Study) -> str:
     return s.source.read_text(encoding="utf-8")
 
 
-#: what running a study takes lives in ``replay.study_run`` (it imports the comparison machinery)
-_RUNNING = ("condition_order", "latin_square", "run_study", "shrunk_training", "write_trials")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _RUNNING:
-        from . import study_run
-
-        return getattr(study_run, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 __all__ = [
     "Logs",
     "PipelineChoice",
@@ -434,6 +434,7 @@ __all__ = [
     "StudyError",
     "StudyFile",
     "Training",
+    "TrainingStep",
     "get_study",
     "load_study",
     "register_study",

@@ -2,16 +2,17 @@
 
 ``run_study`` does what ``replay compare --preset`` always did (shrinking, the training step, the
 order in which participants meet the pipelines, the design the report shows), for any study:
-ours from their study files, or a user's. ``replay.study`` re-exports it.
+ours from their study files, or a user's.
 """
 
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from .plugins import is_spec
+from .plugins import Registry, is_spec
 from .study import Study, StudyError, get_study
 
 
@@ -197,4 +198,26 @@ def _design(s: Study, n_p: int, n_t: int, trained: dict[str, Any]) -> dict[str, 
     return design
 
 
-__all__ = ["condition_order", "latin_square", "run_study", "shrunk_training", "write_trials"]
+#: demos: a study's walk through its fixtures (``replay demo``), ``demo(out) -> lines to print``
+DEMOS: Registry[Callable[[Path], Iterator[str]]] = Registry("demos", "demo")
+
+
+def run_demo(out: Path, name: str | None = None) -> Iterator[str]:
+    """Run the demo ``name`` (group ``hrc_replay.demos``; default: the only one installed) into ``out``."""
+    if name is None:
+        known = DEMOS.names()
+        if len(known) != 1:
+            raise ValueError(f"{len(known)} demos are installed ({', '.join(known)}): choose one with --name")
+        name = known[0]
+    yield from DEMOS.get(name)(out)
+
+
+__all__ = [
+    "DEMOS",
+    "condition_order",
+    "latin_square",
+    "run_demo",
+    "run_study",
+    "shrunk_training",
+    "write_trials",
+]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from replay.synthetic import comanipulation_like
+from replay.testing.synthetic import comanipulation_like
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT.parent / "shared" / "realdata"

@@ -11,8 +11,8 @@ import pytest
 
 from replay.batch import Job, local_cluster, plan, run_job, run_sweep
 from replay.readers.writers import write_mcap
-from replay.scenarios.reaching import synthesize
-from replay.synthetic import comanipulation_like
+from replay.studies.reaching.scenario import synthesize
+from replay.testing.synthetic import comanipulation_like
 
 PIPELINES = ("nearest-goal", "complementary-goal")
 FILES = ("results.parquet", "results.csv", "sweep.json")

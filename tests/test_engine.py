@@ -10,13 +10,19 @@ import pytest
 from typer.testing import CliRunner
 
 from replay.cli import app
-from replay.demo import outcome
 from replay.engine import observe_block, run_closed_loop, run_open_loop
 from replay.log import POSE_COLUMNS, Log, Stream
 from replay.pipelines import Command, Intent, Pipeline, make_pipeline, pipelines
 from replay.readers.writers import write_mcap
 from replay.run import load_run, save_run
-from replay.scenarios.reaching import DEFAULT_OBJECTS, ROBOT_HOME, ReachingHuman, ReachingWorld, synthesize
+from replay.studies.reaching.demo import outcome
+from replay.studies.reaching.scenario import (
+    DEFAULT_OBJECTS,
+    ROBOT_HOME,
+    ReachingHuman,
+    ReachingWorld,
+    synthesize,
+)
 
 SCENARIO = {"objects": {k: list(v) for k, v in DEFAULT_OBJECTS.items()}, "robot_home": list(ROBOT_HOME)}
 

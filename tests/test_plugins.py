@@ -50,12 +50,15 @@ def make(gain=0.5, fail=False):
     return Pipeline("gain-ctl", Hold(), Gain(gain), ("hand/pose",), {"gain": gain})
 '''
 
-REGISTERING = CONTROLLER + '''
+REGISTERING = (
+    CONTROLLER
+    + """
 
 @register("registered-gain", inputs=("hand/pose",), summary="the plugin's registered pipeline")
 def make_registered(gain=0.25):
     return Pipeline("registered-gain", Hold(), Gain(gain), ("hand/pose",), {"gain": gain})
-'''
+"""
+)
 
 
 @pytest.fixture()
@@ -181,7 +184,7 @@ def test_the_job_key_follows_the_controllers_source(controller, small_reaching_l
 @pytest.fixture()
 def small_reaching_log(tmp_path) -> Path:
     from replay.readers.writers import write_mcap
-    from replay.scenarios.reaching import synthesize
+    from replay.studies.reaching.scenario import synthesize
 
     path = tmp_path / "reaching-p01-t001.mcap"
     write_mcap(synthesize(1, 1, seed=0), path)
@@ -218,7 +221,7 @@ def test_run_and_compare_give_byte_identical_outputs_for_the_same_log(tmp_path):
 
     from replay.cli import app
     from replay.readers.writers import write_mcap
-    from replay.scenarios.comanipulation import synthesize
+    from replay.studies.comanipulation.scenario import synthesize
 
     log = tmp_path / "logs" / "comanip.mcap"
     log.parent.mkdir()

@@ -30,7 +30,8 @@ def test_each_shipped_study_file_loads_by_name(name):
 
 
 def test_every_shipped_file_is_an_entry_point():
-    files = {p.resolve() for p in SHIPPED.glob("*/*.toml")}
+    # every TOML file of a study folder but the co-manipulation layout (data, not a design)
+    files = {p.resolve() for p in SHIPPED.glob("*/*.toml") if p.name != "layout.toml"}
     assert {s.source for s in studies().values() if s.source in files} == files
     assert set(OURS) <= set(studies())
 
@@ -39,9 +40,7 @@ def test_params_and_training_are_as_the_presets_had_them():
     study = get_study("comanipulation")
     assert study.params() == {"comanip-ml": {"vote": 10}, "comanip-rb": {"vote": 10}}
     assert study.training is not None and study.training.step.endswith(":train_comanipulation")
-    from replay.report.presets import PRESETS
-
-    assert PRESETS["comanipulation"].train == "comanipulation" and PRESETS["cotransport"].first_trial == 101
+    assert get_study("cotransport").first_trial == 101
 
 
 def _compare(*args: str) -> None:

@@ -1,11 +1,12 @@
 """A scenario of one's own: the reaching task with five objects in an arc, controlled at 50 Hz.
 
-It reuses the built-in reaching task's synthesis and closed loop (``replay.scenarios.reaching``)
+It reuses the built-in reaching task's synthesis and closed loop (``replay.studies.reaching.scenario``)
 with other objects; a scenario of your own may bring its own world and human model instead.
 ``replay synth examples/single_file/my_scenario.py:scenario --out out/logs-wide`` writes its logs.
 """
 
-from replay.scenarios import Scenario, reaching
+from replay.scenarios import Scenario
+from replay.studies.reaching import scenario as reaching
 
 NAME = "reaching-wide"
 OBJECTS = {  # m, world frame: a shallow arc across the table, bowed toward the robot

@@ -1,10 +1,10 @@
 """Label segments of logs: label sets, validation and the versioned label store."""
 
-from .schema import LABEL_SETS, Label, LabelSet, Problem, get_label_set, label_sets, validate
+from .schema import DEFAULT_LABEL_SET, Label, LabelSet, Problem, get_label_set, label_sets, validate
 from .store import LabelConflict, LabelDoc, LabelStore
 
 __all__ = [
-    "LABEL_SETS",
+    "DEFAULT_LABEL_SET",
     "Label",
     "LabelConflict",
     "LabelDoc",

@@ -32,7 +32,7 @@ HUMAN, ROBOT = "human/wrench", "robot/wrench"
 GOAL_STREAMS = ("command/target", "robot/goal", "robot/target", "command/goal", "goal/pose")
 #: first present is plotted as the box's velocity
 VELOCITY_STREAMS = ("object/twist", "robot/cmd_twist", "command/twist")
-DEFAULT_BOX_M = (0.30, 0.25)  # the co-manipulation layout's box (scenarios/data)
+DEFAULT_BOX_M = (0.30, 0.25)  # the co-manipulation layout's box (replay/studies/comanipulation/layout.toml)
 DEFAULT_HANDLE_M = 0.15
 
 

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 from ..log import Segment
-from ..plugins import PluginError, Registry
+from ..plugins import Registry, instance_of
 
 
 @dataclass(frozen=True)
@@ -43,48 +42,13 @@ class LabelSet:
         return LabelSet(d["name"], tuple(Label(**lb) for lb in d["labels"]))
 
 
-LABEL_SETS = {
-    s.name: s
-    for s in (
-        # co-manipulation interaction patterns: working in harmony, conflict in target direction,
-        # conflict in parking location
-        LabelSet(
-            "comanipulation",
-            (
-                Label("WH", "#2ca02c", "h", "working in harmony"),
-                Label("CD", "#d62728", "d", "conflict in target direction"),
-                Label("CP", "#ff7f0e", "p", "conflict in parking location"),
-            ),
-        ),
-        LabelSet(
-            "reaching",
-            (
-                Label("idle", "#7f7f7f", "i", "the hand rests"),
-                Label("reach-A", "#1f77b4", "a", "reaching for object A"),
-                Label("reach-B", "#9467bd", "b", "reaching for object B"),
-                Label("reach-C", "#8c564b", "c", "reaching for object C"),
-            ),
-        ),
-    )
-}
+#: the label set of a log whose scenario has none of its own (the co-manipulation study's
+#: interaction patterns: labelling began there, and label stores written since name it)
+DEFAULT_LABEL_SET = "comanipulation"
 
 
-def _adapt_label_set(name: str, obj: Any) -> LabelSet:
-    if isinstance(obj, LabelSet):
-        return obj
-    raise PluginError(
-        f"{name}: a label-set spec names a replay.labeling.LabelSet, not a {type(obj).__name__}"
-    )
-
-
-def _load_builtin_label_sets() -> None:
-    for ls in LABEL_SETS.values():
-        LABEL_SET_REGISTRY.add(ls.name, ls)
-
-
-LABEL_SET_REGISTRY: Registry[LabelSet] = Registry(
-    "label_sets", "label set", _load_builtin_label_sets, _adapt_label_set
-)
+#: ours are the studies' entry points (pyproject.toml), as an outside package's would be
+LABEL_SET_REGISTRY: Registry[LabelSet] = Registry("label_sets", "label set", None, instance_of(LabelSet))
 
 
 def label_sets() -> dict[str, LabelSet]:

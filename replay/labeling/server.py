@@ -43,7 +43,7 @@ from urllib.parse import parse_qs, urlsplit
 from ..prepare import prepare_log
 from .bodies import BadBody, based_on, doc_json, labels_doc, parse_json
 from .logview import LogView, Panel, default_panels, label_set_for
-from .schema import get_label_set
+from .schema import DEFAULT_LABEL_SET, get_label_set
 from .store import LabelConflict, LabelStore, _name
 
 MAX_BODY = 2 * 1024 * 1024
@@ -130,7 +130,7 @@ def make_server(
     annotator: str,
     host: str = "127.0.0.1",
     port: int = 8765,
-    label_set: str = "comanipulation",
+    label_set: str = DEFAULT_LABEL_SET,
     streams: list[Panel] | None = None,
     token: str | None = None,
 ) -> LabelServer:

@@ -63,11 +63,11 @@ def send_disagreement(
     rec: rr.RecordingStream, names: tuple[str, str], spans: Sequence[Disagreement], start_ns: int, end_ns: int
 ) -> None:
     """The ``labels/disagreement`` entities (module doc) of one pair of annotators."""
-    from ..viz import _index, _send_text
+    from ..viz import send_text, time_index
 
     a, b = names
     texts = [t for d in spans for t in (f"{a}: {d.label_a} / {b}: {d.label_b}", "agree")]
-    _send_text(rec, DISAGREEMENT, [t for d in spans for t in (d.start_ns, d.end_ns)], texts)
+    send_text(rec, DISAGREEMENT, [t for d in spans for t in (d.start_ns, d.end_ns)], texts)
     change = {start_ns: 0.0}
     for d in spans:  # an end drops to 0 unless the next disagreement starts there
         change.setdefault(d.end_ns, 0.0)
@@ -80,17 +80,17 @@ def send_disagreement(
     order = np.argsort(t, kind="stable")
     path = f"{DISAGREEMENT}/active"
     rec.log(path, rr.SeriesLines(names=f"{a} and {b} disagree (1) or agree (0)"), static=True)
-    rec.send_columns(path, _index(t[order]), rr.Scalars.columns(scalars=v[order]), strict=True)
+    rec.send_columns(path, time_index(t[order]), rr.Scalars.columns(scalars=v[order]), strict=True)
 
 
 def send_suggested(rec: rr.RecordingStream, doc: LabelDoc) -> None:
     """``labels/<annotator>/suggested`` for the suggestions in ``doc`` not yet accepted."""
-    from ..viz import _path, _send_text
+    from ..viz import entity_path, send_text
     from .suggest import flags
 
     segs = [s for s, f in zip(doc.segments, flags(doc), strict=True) if f]
-    path = _path("labels", doc.annotator) + "/suggested"
-    _send_text(rec, path, [s.start_ns for s in segs], [f"{s.label} suggested" for s in segs])
+    path = entity_path("labels", doc.annotator) + "/suggested"
+    send_text(rec, path, [s.start_ns for s in segs], [f"{s.label} suggested" for s in segs])
 
 
 def labels_to_rrd(

@@ -49,13 +49,13 @@ TRUSTED = [
 
 
 def current_feature_version() -> str:
-    from ..features import FEATURE_VERSION
+    from ..features.haptic import FEATURE_VERSION
 
     return FEATURE_VERSION
 
 
 def current_feature_names() -> tuple[str, ...]:
-    from ..features import FEATURE_NAMES
+    from ..features.haptic import FEATURE_NAMES
 
     return tuple(FEATURE_NAMES)
 

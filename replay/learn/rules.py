@@ -177,7 +177,7 @@ class RuleClassifier(ClassifierMixin, BaseEstimator):
     def _names(self) -> tuple[str, ...]:
         if self.feature_names is not None:
             return tuple(self.feature_names)
-        from ..features import FEATURE_NAMES
+        from ..features.haptic import FEATURE_NAMES
 
         return tuple(FEATURE_NAMES)
 

@@ -1,7 +1,7 @@
 """Assembly metrics (issue #7): idle time of robot and human as shares of the task, and
 precedence-constraint violations.
 
-The world of an assembly run (``replay.scenarios.assembly``) has ``robot/activity`` (0 idle,
+The world of an assembly run (``replay.studies.assembly.scenario``) has ``robot/activity`` (0 idle,
 1 moving, 2 photographing), ``human/phase`` (0 reaching, 1 working, 2 waiting, 3 finished),
 ``task/constraints`` (1 robot, 2 human, 3 free, one column per piece) and the events
 ``trial_start``, ``work_start`` / ``done`` (``object``, ``by``) and ``trial_end``. The total

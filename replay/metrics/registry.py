@@ -59,14 +59,10 @@ def _adapt(name: str, obj: Any) -> Metric:
     )
 
 
-def _load_builtin() -> None:
-    from . import assembly, comanipulation, cotransport, generic, intent, pick_and_place  # noqa: F401 - on import
-
-
 REGISTRY: Registry[Metric] = Registry(
     "metrics",
     "metric",
-    _load_builtin,
+    None,  # ours are entry points too, the generic families' included (pyproject.toml)
     _adapt,
     how_to_add="decorate a function with @replay.metrics.metric and name it as my_metrics.py:fn, load its "
     "module with --plugin, or declare an entry point in the group 'hrc_replay.metrics'",

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 M_A = 3.25  # kg
 B_A = 60.0  # N·s/m
 #: The default workspace boundary (x_min, x_max, y_min, y_max; m, UR5 base frame): the same
-#: rectangle as ``replay/scenarios/data/comanipulation_layout.toml`` (a test checks it).
+#: rectangle as ``replay/studies/comanipulation/layout.toml`` (a test checks it).
 DEFAULT_WORKSPACE = (0.30, 0.80, -0.40, 0.40)
 WH, CD, CP = 0, 1, 2  # indices into PATTERNS = ("WH", "CD", "CP")
 

@@ -58,7 +58,7 @@ INPUTS = (HAND, EE, ROBOT_DONE, HUMAN_DONE, CONSTRAINTS, MIN_TIMES, GOAL_POSES)
 TRANSLATION = (2.25, 0.07, 0.2)
 ROTATION = (0.20, math.pi / 32, 0.01)
 ROT_WEIGHT = 0.07
-#: the station's photo rule (``replay.scenarios.assembly`` uses the same): this long this close
+#: the station's photo rule (``replay.studies.assembly.scenario`` uses the same): this long this close
 PHOTO_S, HOVER_M, HOVER_RAD = 1.0, 0.02, 0.25
 
 
@@ -438,7 +438,7 @@ def assembly_hindsight(
     if ignore_constraints:
         params["ignore_constraints"] = True
     ctl = HindsightController(threshold, conflict, gain, max_speed, max_turn, bool(ignore_constraints))
-    return Pipeline("assembly-hindsight", MaxEntIntent(beta, cap), ctl, INPUTS, params)
+    return Pipeline("assembly-hindsight", MaxEntIntent(beta, cap), ctl, params=params)  # inputs: registered
 
 
 @register(
@@ -450,4 +450,6 @@ def assembly_fixed_sequence(
     # the belief is computed and recorded only for comparison; the controller never reads it
     params = dict(beta=beta, cap=cap, gain=gain, max_speed=max_speed, max_turn=max_turn)
     ctl = FixedSequenceController(gain, max_speed, max_turn)
-    return Pipeline("assembly-fixed-sequence", MaxEntIntent(beta, cap), ctl, INPUTS, params)
+    return Pipeline(
+        "assembly-fixed-sequence", MaxEntIntent(beta, cap), ctl, params=params
+    )  # inputs: registered

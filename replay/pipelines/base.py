@@ -79,6 +79,44 @@ class Command:
     wrench: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
 
+@dataclass(frozen=True)
+class ObservationBlock:
+    """Every tick's observations at once, for pipelines with a vectorised path.
+
+    ``ticks`` (T,) int64 ns; ``values[name]`` is (T, C) with NaN rows before the stream's first
+    sample; ``stamp_ns[name]`` is (T,) with -1 there.
+    """
+
+    ticks: np.ndarray
+    values: Mapping[str, np.ndarray]
+    stamp_ns: Mapping[str, np.ndarray]
+
+
+@dataclass
+class CommandBlock:
+    """Every tick's belief and command at once, from a vectorised path (T ticks, G goals).
+
+    ``probs`` (T, G) over the scenario's goals; ``twist`` (T, 6) m/s and rad/s, world frame;
+    ``target`` (T, 3) m, world frame, NaN for none; ``target_id`` (T,) the goal's index, -1 for
+    none; ``wrench`` (T, 6) N and N·m, world frame, or None for zero; ``debug`` name -> (T, k).
+    """
+
+    probs: np.ndarray
+    twist: np.ndarray
+    target: np.ndarray
+    target_id: np.ndarray
+    wrench: np.ndarray | None = None
+    debug: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@runtime_checkable
+class BatchPipeline(Protocol):
+    """A pipeline that can compute its open-loop output for a whole log at once; a test must show
+    that it equals the step-by-step path."""
+
+    def batch(self, block: ObservationBlock, ctx: Context) -> CommandBlock: ...
+
+
 @runtime_checkable
 class IntentModel(Protocol):
     def reset(self, ctx: Context) -> None: ...
@@ -100,7 +138,8 @@ class Pipeline:
     name: str
     intent: IntentModel
     controller: Controller
-    inputs: tuple[str, ...]
+    #: the streams it reads; a registered factory may leave them to its registration (declared once)
+    inputs: tuple[str, ...] = ()
     params: dict[str, Any] = field(default_factory=dict)
 
     def reset(self, ctx: Context) -> None:

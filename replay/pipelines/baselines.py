@@ -17,11 +17,10 @@ step-by-step and vectorised paths compute the same numbers operation by operatio
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
-from .base import Command, Context, Intent, Observation, Pipeline
+from .base import Command, CommandBlock, Context, Intent, Observation, ObservationBlock, Pipeline
 from .registry import register
 
 HAND, ROBOT = "hand/pose", "robot/ee_pose"
@@ -176,21 +175,21 @@ class GoalController:
 class GoalPipeline(Pipeline):
     """A baseline pipeline, with a vectorised path over all ticks that equals the step path."""
 
-    def batch(self, block: Any, ctx: Context) -> dict[str, Any]:
+    def batch(self, block: ObservationBlock, ctx: Context) -> CommandBlock:
         it, ctl = self.intent, self.controller
         n = len(block.ticks)
         hand = block.values.get(HAND)
         g = len(it.goals)
-        out = {
-            "probs": np.full((n, g), np.nan),
-            "twist": np.zeros((n, 6)),
-            "target": np.full((n, 3), np.nan),
-            "target_id": np.full(n, -1.0),
-            "debug": {"approach_speed": np.full((n, g), np.nan)},
-        }
+        out = CommandBlock(
+            np.full((n, g), np.nan),
+            np.zeros((n, 6)),
+            np.full((n, 3), np.nan),
+            np.full(n, -1.0),
+            debug={"approach_speed": np.full((n, g), np.nan)},
+        )
         valid = np.flatnonzero(block.stamp_ns[HAND] >= 0) if hand is not None else np.empty(0, int)
         if not valid.size:
-            out["debug"] = {}
+            out.debug = {}
             return out
         i0 = int(valid[0])  # from the first hand sample on, every tick holds one
         rows = slice(i0, n)
@@ -207,10 +206,10 @@ class GoalPipeline(Pipeline):
         has = (idx >= 0)[:, None]
         target = np.where(has, ctl.objects[np.maximum(idx, 0)], np.nan)
         # no target: aim at where the end effector is, which commands exactly zero velocity
-        out["twist"][rows] = p_twist(np.where(has, target, ee_rows), ee_rows, ctl.gain, ctl.max_speed)
-        out["probs"][rows], out["target"][rows] = probs, target
-        out["target_id"][rows] = idx
-        out["debug"]["approach_speed"][rows] = approach
+        out.twist[rows] = p_twist(np.where(has, target, ee_rows), ee_rows, ctl.gain, ctl.max_speed)
+        out.probs[rows], out.target[rows] = probs, target
+        out.target_id[rows] = idx
+        out.debug["approach_speed"][rows] = approach
         return out
 
 
@@ -236,8 +235,7 @@ def _pipeline(
         name,
         NearestGoalIntent(lag_s, length_scale, speed_scale),
         GoalController(complementary, gain, max_speed, free_below),
-        (HAND, ROBOT),
-        params,
+        params=params,  # the streams it reads: declared once, where it is registered
     )
 
 

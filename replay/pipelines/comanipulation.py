@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from .admittance import DEFAULT_WORKSPACE, ConflictController, ControllerParams
-from .base import Command, Context, Intent, Observation, Pipeline
+from .base import Command, CommandBlock, Context, Intent, Observation, ObservationBlock, Pipeline
 from .registry import register
 
 HUMAN, ROBOT, POSE = "human/wrench", "robot/wrench", "object/pose"
@@ -72,7 +72,7 @@ class PatternIntent:
             raise ValueError(f"vote is a buffer length (0 = off), not {vote}")
 
     def reset(self, ctx: Context) -> None:
-        from ..features import HapticFeatureExtractor
+        from ..features.haptic import HapticFeatureExtractor
         from ..learn.voting import VotingBuffer
 
         self.extractor = HapticFeatureExtractor(rate_hz=1e9 / ctx.dt_ns)
@@ -172,7 +172,7 @@ class ComanipController:
 class ComanipPipeline(Pipeline):
     """A co-manipulation pipeline with a vectorised open-loop path equal to the step path."""
 
-    def batch(self, block: Any, ctx: Context) -> dict[str, Any]:
+    def batch(self, block: ObservationBlock, ctx: Context) -> CommandBlock:
         n = len(block.ticks)
         fh = np.nan_to_num(block.values[HUMAN], nan=0.0) if HUMAN in block.values else np.zeros((n, 6))
         fr = np.nan_to_num(block.values[ROBOT], nan=0.0) if ROBOT in block.values else np.zeros((n, 6))
@@ -213,14 +213,7 @@ class ComanipPipeline(Pipeline):
             pattern_raw=raw.astype(np.float64)[:, None],
             damping=damping[:, None],
         )
-        return {
-            "probs": np.full((n, len(goals)), np.nan),
-            "twist": twist,
-            "target": target,
-            "target_id": target_id,
-            "wrench": wrench,
-            "debug": debug,
-        }
+        return CommandBlock(np.full((n, len(goals)), np.nan), twist, target, target_id, wrench, debug)
 
 
 # -- the registered pipelines ---------------------------------------------------------------
@@ -248,8 +241,9 @@ def _make(
         raise TypeError(f"{name}: unknown parameter {bad[0]!r}")
     cp = ControllerParams(**{k: float(v) for k, v in kw.items()})
     ctl = ComanipController(cp, estimate, resolve, scenario_target)
+    # the streams it reads are declared once, where it is registered
     return ComanipPipeline(
-        name, intent, ctl, INPUTS, {**params, **{k: getattr(cp, k) for k in _CONTROLLER_PARAMS}}
+        name, intent, ctl, params={**params, **{k: getattr(cp, k) for k in _CONTROLLER_PARAMS}}
     )
 
 

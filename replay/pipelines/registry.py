@@ -8,6 +8,7 @@ accepted: ``replay run LOG -p my_controller.py:make -P gain=0.2``.
 
 from __future__ import annotations
 
+import functools
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -58,14 +59,10 @@ def _adapt(name: str, obj: Any) -> Entry:
     return Entry(name, obj, tuple(getattr(obj, "inputs", ())), _summary(obj))
 
 
-def _load_builtin() -> None:
-    from . import act_pipelines, assembly, baselines, comanipulation, dnf_pipelines  # noqa: F401 - they register on import
-
-
 REGISTRY: Registry[Entry] = Registry(
     "pipelines",
     "pipeline",
-    _load_builtin,
+    None,  # ours are entry points too, the generic baselines' included (pyproject.toml)
     _adapt,
     how_to_add="name a factory as my_controller.py:make or package.module:make, load a module that "
     "registers with @replay.pipelines.register via --plugin, or declare an entry point in the group "
@@ -74,11 +71,19 @@ REGISTRY: Registry[Entry] = Registry(
 
 
 def register(name: str, inputs: tuple[str, ...] = (), summary: str = ""):
-    """Decorator: register a pipeline factory under ``name`` (``inputs``: the streams it reads)."""
+    """Decorator: register a pipeline factory under ``name``. ``inputs`` are the streams it reads,
+    declared here once: a ``Pipeline`` the factory returns without inputs of its own gets them."""
 
     def deco(factory: Callable[..., Pipeline]) -> Callable[..., Pipeline]:
-        REGISTRY.add(name, Entry(name, factory, tuple(inputs), summary or _summary(factory)))
-        return factory
+        @functools.wraps(factory)
+        def made(*args: Any, **kwargs: Any) -> Pipeline:
+            pipe = factory(*args, **kwargs)
+            if isinstance(pipe, Pipeline) and not pipe.inputs:
+                pipe.inputs = tuple(inputs)
+            return pipe
+
+        REGISTRY.add(name, Entry(name, made, tuple(inputs), summary or _summary(factory)))
+        return made
 
     return deco
 

@@ -21,7 +21,7 @@ from . import mapping as m
 from .columnar import PayloadError, Ragged, StringColumn, decode_columns
 from .errors import Damaged
 from .generic import flatten_messages
-from .label_channel import LABEL_TOPIC, LabelCollector
+from .label_topic import LABEL_TOPIC, LabelMessages
 from .mapping_spec import MappingSpec, StreamRule
 from .raw import Connection, RawBatch, RawLog
 
@@ -66,7 +66,7 @@ class Assembler:
         self.topics: dict[str, TopicInfo] = {}
         self.events: list[Event] = []
         self.meta_payloads: list[dict] = []
-        self.labels = LabelCollector()  # the /hrc_replay/labels channel (see label_channel)
+        self.labels = LabelMessages()  # the /hrc_replay/labels channel (see label_topic)
         self.warnings: list[str] = []  # the reader's own (raw.warnings) come first in the result
         self._warned: set[str] = set()
 

@@ -312,7 +312,9 @@ def _one_value_per_unit(df: pd.DataFrame, metric: str, unit: str) -> bool:
 
 
 def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
-    """A preset's extra sections: notes on the design, its training step, its findings checked."""
+    """A study's extra sections: notes on the design, the mixed model, the sections its training step
+    named (``design["sections"]``: a title and a Markdown file in the comparison's folder), its
+    findings checked."""
     from . import findings
 
     out = []
@@ -322,14 +324,11 @@ def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
         from .mixed import mixed_model_section
 
         out.append(mixed_model_section(d, design["mixed_model"]))
-    training = d / "train" / "table43.md"
-    if training.is_file():
-        body = [ln for ln in training.read_text().splitlines() if not ln.startswith("# ")]
-        out.append(["", "## Training: the interaction-pattern classifiers", "", *body])
-    open_loop = d / "train" / "openloop.md"  # the co-transport preset's policies (issue #8)
-    if open_loop.is_file():
-        body = [ln for ln in open_loop.read_text().splitlines() if not ln.startswith("# ")]
-        out.append(["", "## Open loop on the held-out demonstrations", "", *body])
+    for extra in design.get("sections", []):  # a study's own (a training step's tables)
+        path = d / extra["file"]
+        if path.is_file():
+            body = [ln for ln in path.read_text().splitlines() if not ln.startswith("# ")]
+            out.append(["", f"## {extra['title']}", "", *body])
     if design.get("findings"):
         checked = findings.check_all(design["findings"], summary)
         (d / "findings.json").write_text(json.dumps(checked, indent=2, sort_keys=True) + "\n")

@@ -146,7 +146,7 @@ def _hold(t_ns: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
     return values[np.clip(idx, 0, None)]
 
 
-def _source(log: Log, source: str | Path | None) -> str:
+def source_name(log: Log, source: str | Path | None) -> str:
     return str(source) if source else str(log.metadata.get("log_id") or "the log")
 
 
@@ -163,7 +163,7 @@ def frames_from_log(
     filtered causally at 50 Hz, exactly as ``CausalFilter`` does tick by tick. Errors name
     ``source`` (the file) and the missing or malformed stream.
     """
-    name = _source(log, source)
+    name = source_name(log, source)
     need = [FORCE, STATE] + ([CAMERA] if cfg.image_encoder else [])
     for stream in need:
         if stream not in log or not len(log[stream]):
@@ -352,30 +352,6 @@ class PolicyDataset:
         return self.samples(rows, rng if train else None)
 
 
-def read_logs(logs: Sequence[Log | str | Path]) -> list[tuple[Log, str]]:
-    """Each entry as (Log, name for errors): paths are read with ``replay.readers.open_log``."""
-    out = []
-    for item in logs:
-        if isinstance(item, Log):
-            out.append((item, _source(item, None)))
-        else:
-            from ...readers import open_log
-
-            out.append((open_log(item), str(item)))
-    return out
-
-
-def build_dataset(
-    logs: Sequence[Log | str | Path], cfg: PolicyConfig, normaliser: Normaliser | None = None
-) -> PolicyDataset:
-    """Zero-phase frames of ``logs`` and a dataset over them, normalised by ``normaliser`` (by
-    default fitted on these logs: pass the training set's for held-out logs)."""
-    if not logs:
-        raise ValueError("no logs to build a dataset from")
-    frames = [frames_from_log(log, cfg, True, name) for log, name in read_logs(logs)]
-    return PolicyDataset(frames, cfg, normaliser or Normaliser.fit(frames, cfg.chunk))
-
-
 __all__ = [
     "CAMERA",
     "CONTROL_HZ",
@@ -386,9 +362,7 @@ __all__ = [
     "CausalFilter",
     "Normaliser",
     "PolicyDataset",
-    "build_dataset",
     "feature_layout",
     "filter_zero_phase",
     "frames_from_log",
-    "read_logs",
 ]

@@ -28,7 +28,7 @@ import numpy as np
 
 from ...log import Log
 from .config import PolicyConfig
-from .data import Normaliser, PolicyDataset, frames_from_log, read_logs
+from .data import Normaliser, PolicyDataset, frames_from_log, source_name
 
 CHECKPOINT_FORMAT = "hrc-replay-policy-checkpoint"
 KEEP_CHECKPOINTS = 2  # the latest two: one may be half-written if the machine dies mid-save
@@ -274,6 +274,30 @@ def chunk_errors(policy: Any, logs: Sequence[Log | str | Path], stride: int = 1)
             err_hold += float(np.linalg.norm(truth - fr["position"][k], axis=1).sum())
             count += len(fut)
     return {"model": err / count, "mean": err_mean / count, "hold": err_hold / count}
+
+
+def read_logs(logs: Sequence[Log | str | Path]) -> list[tuple[Log, str]]:
+    """Each entry as (Log, name for errors): paths are read with ``replay.readers.open_log``."""
+    out = []
+    for item in logs:
+        if isinstance(item, Log):
+            out.append((item, source_name(item, None)))
+        else:
+            from ...readers import open_log
+
+            out.append((open_log(item), str(item)))
+    return out
+
+
+def build_dataset(
+    logs: Sequence[Log | str | Path], cfg: PolicyConfig, normaliser: Normaliser | None = None
+) -> PolicyDataset:
+    """Zero-phase frames of ``logs`` and a dataset over them, normalised by ``normaliser`` (by
+    default fitted on these logs: pass the training set's for held-out logs)."""
+    if not logs:
+        raise ValueError("no logs to build a dataset from")
+    frames = [frames_from_log(log, cfg, True, name) for log, name in read_logs(logs)]
+    return PolicyDataset(frames, cfg, normaliser or Normaliser.fit(frames, cfg.chunk))
 
 
 __all__ = ["THREADS", "checkpoint_dir", "chunk_errors", "select_logs", "train_policy"]

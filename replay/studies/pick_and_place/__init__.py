@@ -2,6 +2,6 @@
 
 from pathlib import Path
 
-from ...study import StudyFile
+from replay.study import StudyFile
 
 pick_and_place = StudyFile(Path(__file__).with_name("pick-and-place.toml"))

@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from ...study import StudyFile
+from replay.study import StudyFile
 
 baselines = StudyFile(Path(__file__).with_name("reaching-baselines.toml"))
 baselines_closed = StudyFile(Path(__file__).with_name("reaching-baselines-closed.toml"))

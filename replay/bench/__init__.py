@@ -1,0 +1,315 @@
+"""``replay bench``: speed and memory, measured side by side in one process.
+
+Reader section: one generated log (two 1 kHz ``WrenchStamped`` streams and a 100 Hz
+``PoseStamped`` stream) is written as an MCAP file and as a ROS2 bag with MCAP storage.
+Three readers decode every message, in turn, ``repeats`` times each:
+
+(a) ``mcap`` with ``mcap-ros2-support``'s decoder, message by message;
+(b) rosbags' ``AnyReader`` with ``deserialize`` on the ROS2 bag;
+(c) ``replay.readers.open_log`` into canonical streams, on the MCAP file and on the bag.
+
+Medians are reported, with the ratios c/a (same MCAP file) and c/b (same bag). All three
+must give the same values, which is checked. Engine section: a baseline pipeline replayed
+over a 60 s log with a 1 kHz stream, in log seconds per wall second. Memory section: a
+long log (default 1 h) is written window by window, then a fresh process replays it
+window by window and reports its own peak resident memory; a second one reads it whole,
+for comparison.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..plugins import Registry, instance_of
+from ..testing.synthetic import comanipulation_like
+
+WRENCH_TOPICS = ("/human/wrench", "/robot/wrench")
+POSE_TOPIC = "/object/pose"
+
+
+def _values_mcap(path: Path) -> dict[str, np.ndarray]:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out: dict[str, list] = {t: [] for t in (*WRENCH_TOPICS, POSE_TOPIC)}
+    with open(path, "rb") as f:
+        for _s, channel, _m, msg in make_reader(
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
+            if channel.topic in WRENCH_TOPICS:
+                w = msg.wrench
+                out[channel.topic].append(
+                    (w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z)
+                )
+            elif channel.topic == POSE_TOPIC:
+                p, q = msg.pose.position, msg.pose.orientation
+                out[channel.topic].append((p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _values_rosbags(path: Path) -> dict[str, np.ndarray]:
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list] = {t: [] for t in (*WRENCH_TOPICS, POSE_TOPIC)}
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic in out]
+        for conn, _t, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic in WRENCH_TOPICS:
+                w = msg.wrench
+                out[conn.topic].append((w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z))
+            else:
+                p, q = msg.pose.position, msg.pose.orientation
+                out[conn.topic].append((p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _values_replay(path: Path) -> dict[str, np.ndarray]:
+    from ..readers import open_log
+
+    log = open_log(path)
+    return {"/" + name: log[name].values for name in ("human/wrench", "robot/wrench", "object/pose")}
+
+
+def _median_rate(fn: Callable[[], Any], n_msgs: int, times: list[float]) -> Any:
+    t0 = time.perf_counter()
+    result = fn()
+    times.append(n_msgs / (time.perf_counter() - t0))
+    return result
+
+
+def reader_benchmark(duration_s: float, repeats: int, workdir: Path, progress: bool) -> dict[str, Any]:
+    from ..readers.writers import write_mcap, write_ros2
+
+    log = comanipulation_like(duration_s)
+    n_msgs = sum(len(s) for s in log.streams.values())
+    mcap_path, bag_path = workdir / "bench.mcap", workdir / "bench_bag"
+    write_mcap(log, mcap_path)
+    write_ros2(log, bag_path, storage="mcap")
+    rates: dict[str, list[float]] = {"mcap": [], "rosbags": [], "replay": [], "replay_bag": []}
+    results = {}
+    for i in range(repeats):
+        if progress:
+            print(f"  reader run {i + 1}/{repeats}", file=sys.stderr)
+        # interleaved, so that drift in the machine's speed falls on all readers alike
+        results["mcap"] = _median_rate(lambda: _values_mcap(mcap_path), n_msgs, rates["mcap"])
+        results["rosbags"] = _median_rate(lambda: _values_rosbags(bag_path), n_msgs, rates["rosbags"])
+        results["replay"] = _median_rate(lambda: _values_replay(mcap_path), n_msgs, rates["replay"])
+        results["replay_bag"] = _median_rate(lambda: _values_replay(bag_path), n_msgs, rates["replay_bag"])
+    identical = all(
+        np.array_equal(results["replay"][k], results[other][k])
+        for other in ("mcap", "rosbags", "replay_bag")
+        for k in results["replay"]
+    )
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    return {
+        "messages": n_msgs,
+        "duration_s": duration_s,
+        "repeats": repeats,
+        "mcap_msgs_per_s": round(med["mcap"]),
+        "rosbags_msgs_per_s": round(med["rosbags"]),
+        "replay_msgs_per_s": round(med["replay"]),
+        "replay_bag_msgs_per_s": round(med["replay_bag"]),
+        "speedup_vs_mcap": round(med["replay"] / med["mcap"], 2),
+        "speedup_vs_rosbags": round(med["replay_bag"] / med["rosbags"], 2),
+        "identical_values": bool(identical),
+    }
+
+
+_CHILD = r"""
+import json, resource, sys, numpy as np
+from replay.readers import iter_windows, open_log
+path, mode = sys.argv[1], sys.argv[2]
+n, total = 0, 0.0
+if mode == "windows":
+    for w in iter_windows(path, 60.0):
+        for s in w.log.streams.values():
+            n += len(s); total += float(np.abs(s.values).sum())
+else:
+    log = open_log(path)
+    for s in log.streams.values():
+        n += len(s); total += float(np.abs(s.values).sum())
+try:  # this process's own peak: ru_maxrss also keeps the parent's resident size at the fork
+    with open("/proc/self/status") as f:
+        peak = next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(json.dumps({"samples": n, "peak_rss_bytes": peak}))
+"""
+
+
+def memory_benchmark(hours: float, workdir: Path, progress: bool) -> dict[str, Any]:
+    from ..readers.writers import McapWriter
+
+    path = workdir / "long.mcap"
+    window_s = 60.0
+    n_windows = max(1, int(round(hours * 3600 / window_s)))
+    first = comanipulation_like(window_s, seed=0)
+    with McapWriter(path, metadata=first.metadata) as w:
+        for i in range(n_windows):
+            if progress and i % 10 == 0:
+                print(f"  writing the long log: window {i + 1}/{n_windows}", file=sys.stderr)
+            piece = comanipulation_like(window_s, seed=i)
+            shift = i * int(window_s * 1e9)
+            w.write(
+                s.__class__(s.name, s.t_ns + shift, s.values, s.columns, s.units, s.frame)
+                for s in piece.streams.values()
+            )
+    out: dict[str, Any] = {"hours": hours, "file_bytes": path.stat().st_size}
+    for mode in ("windows", "whole"):
+        if progress:
+            print(f"  reading the long log ({mode})", file=sys.stderr)
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-c", _CHILD, str(path), mode], capture_output=True, text=True, check=True
+        )
+        res = json.loads(proc.stdout.strip().splitlines()[-1])
+        out[f"{mode}_peak_rss_mb"] = round(res["peak_rss_bytes"] / 2**20, 1)
+        out[f"{mode}_seconds"] = round(time.perf_counter() - t0, 2)
+        out["samples"] = res["samples"]
+    return out
+
+
+def engine_benchmark(repeats: int, progress: bool) -> dict[str, Any]:
+    """Open-loop replay of ``complementary-goal`` over a 60 s reaching log with a 1 kHz hand
+    stream, ticking at 1 kHz: log seconds per wall second, vectorised and step by step."""
+    from ..engine import run_open_loop
+    from ..pipelines import make_pipeline
+    from ..scenarios import get_scenario
+
+    synthesize = get_scenario("reaching").synthesize  # the baselines' task
+
+    log = synthesize(1, 1, seed=0, hand_hz=1000.0, hold_s=60.0)
+    duration = (log.end_ns - log.start_ns) / 1e9
+    rates: dict[str, list[float]] = {"vectorised": [], "step": []}
+    for i in range(repeats):
+        if progress:
+            print(f"  engine run {i + 1}/{repeats}", file=sys.stderr)
+        for mode in rates:
+            pipe = make_pipeline("complementary-goal")
+            t0 = time.perf_counter()
+            run_open_loop(log, pipe, rate_hz=1000.0, seed=0, vectorised=mode == "vectorised")
+            rates[mode].append(duration / (time.perf_counter() - t0))
+    return {
+        "log_duration_s": round(duration, 3),
+        "tick_hz": 1000.0,
+        "pipeline": "complementary-goal",
+        "open_loop_x_realtime": round(statistics.median(rates["vectorised"]), 1),
+        "step_by_step_x_realtime": round(statistics.median(rates["step"]), 1),
+    }
+
+
+@dataclass(frozen=True)
+class BenchSection:
+    """A study's section of ``replay bench``: ``run(work_dir, progress)`` returns its JSON figures,
+    stored under ``key``; ``summary_lines(figures)`` says them in a few lines. Registered in the
+    entry-point group ``hrc_replay.bench`` under the name ``--skip`` takes."""
+
+    key: str
+    title: str
+    run: Callable[[Path, bool], dict[str, Any]]
+    summary_lines: Callable[[dict[str, Any]], list[str]]
+
+
+SECTIONS: Registry[BenchSection] = Registry("bench", "bench section", None, instance_of(BenchSection))
+
+
+def run_benchmarks(
+    duration_s: float = 60.0,
+    repeats: int = 5,
+    memory_hours: float = 1.0,
+    progress: bool = True,
+    sweep_jobs: int = 40,
+    sweep_repeats: int = 3,
+    sweep_rate_hz: float = 2000.0,
+    skip: tuple[str, ...] = (),
+) -> dict[str, Any]:
+    """Every benchmark section, as the JSON ``replay bench --json`` prints; the studies' sections
+    (``SECTIONS``) but those named in ``skip``."""
+    from .. import __version__
+
+    known = SECTIONS.names()
+    unknown = sorted(set(skip) - set(known))
+    if unknown:
+        raise ValueError(f"--skip {unknown[0]!r}: no such bench section; known: {', '.join(known)}")
+    with tempfile.TemporaryDirectory(prefix="replay-bench-") as tmp:
+        work = Path(tmp)
+        if progress:
+            print("reader benchmark", file=sys.stderr)
+        result: dict[str, Any] = {
+            "version": __version__,
+            "reader": reader_benchmark(duration_s, repeats, work, progress),
+        }
+        if progress:
+            print("engine benchmark", file=sys.stderr)
+        result["engine"] = engine_benchmark(repeats, progress)
+        if sweep_jobs > 0:
+            from ..batch import bench_sweep
+
+            if progress:
+                print(f"sweep benchmark ({sweep_jobs} jobs, serial against 2 Dask workers)", file=sys.stderr)
+            result["sweep"] = bench_sweep(
+                sweep_jobs, 2, work / "sweep", repeats=sweep_repeats, rate_hz=sweep_rate_hz
+            )
+        for name, section in SECTIONS.items().items():
+            if name in skip:
+                continue
+            if progress:
+                print(section.title, file=sys.stderr)
+            result[section.key] = section.run(work / name, progress)
+        if memory_hours > 0:
+            if progress:
+                print("memory benchmark", file=sys.stderr)
+            result["memory"] = memory_benchmark(memory_hours, work, progress)
+    return result
+
+
+def summary_lines(result: dict[str, Any]) -> list[str]:
+    r = result["reader"]
+    lines = [
+        f"reader ({r['messages']} messages, median of {r['repeats']} runs):",
+        f"  mcap + mcap-ros2-support  {r['mcap_msgs_per_s']:>12,} msg/s",
+        f"  rosbags AnyReader         {r['rosbags_msgs_per_s']:>12,} msg/s",
+        f"  replay (MCAP file)        {r['replay_msgs_per_s']:>12,} msg/s   x{r['speedup_vs_mcap']} vs mcap",
+        f"  replay (ROS2 bag)         {r['replay_bag_msgs_per_s']:>12,} msg/s"
+        f"   x{r['speedup_vs_rosbags']} vs rosbags",
+        f"  identical values: {r['identical_values']}",
+    ]
+    if "engine" in result:
+        e = result["engine"]
+        lines += [
+            f"engine ({e['pipeline']}, {e['log_duration_s']} s log, 1 kHz stream, "
+            f"{e['tick_hz']:.0f} Hz ticks):",
+            f"  open loop, vectorised:   x{e['open_loop_x_realtime']} real time",
+            f"  open loop, step by step: x{e['step_by_step_x_realtime']} real time",
+        ]
+    if "sweep" in result:
+        s = result["sweep"]
+        lines += [
+            f"sweep ({s['jobs']} jobs, {s['workers']} workers, median of {len(s['runs_s']['serial'])}):",
+            f"  serial {s['serial_s']} s, running 2-worker Dask cluster {s['dask_s']} s: x{s['speedup']}",
+            f"  with its own cluster started and closed: {s['cold_s']} s, x{s['cold_speedup']}",
+            f"  warm process pool: x{s['pool_speedup']}; identical files: {s['identical']}",
+        ]
+    for section in SECTIONS.items().values():
+        if section.key in result:
+            lines += section.summary_lines(result[section.key])
+    if "memory" in result:
+        m = result["memory"]
+        lines += [
+            f"memory ({m['hours']} h log, {m['samples']} samples, {m['file_bytes'] / 2**20:.0f} MiB file):",
+            f"  replay in 60 s windows: peak {m['windows_peak_rss_mb']} MiB ({m['windows_seconds']} s)",
+            f"  read whole:             peak {m['whole_peak_rss_mb']} MiB ({m['whole_seconds']} s)",
+        ]
+    return lines

@@ -1,0 +1,155 @@
+"""Commands that make and replay logs: ``demo``, ``synth``, ``pipelines``, ``run``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+from ..plugins import load_plugins
+from .common import Commands, MappingOpt, PathArg, err
+
+commands = Commands()
+
+
+@commands.command()
+def demo(
+    out: Annotated[Path, typer.Option(help="Directory for everything the demo writes.")] = Path("demo-out"),
+    name: Annotated[
+        str | None,
+        typer.Option("--name", help="Which demo (entry-point group hrc_replay.demos); default the only one."),
+    ] = None,
+) -> None:
+    """The main job on the bundled fixtures: replay the baseline pipelines, tables, report, .rrd files."""
+    from ..study_run import run_demo
+
+    for line in run_demo(out, name):
+        print(line)
+
+
+@commands.command()
+def synth(
+    scenario: Annotated[
+        str, typer.Argument(help="Scenario name (see the list in --help of `replay synth`).")
+    ],
+    out: Annotated[Path, typer.Option(help="Directory for the logs (one per trial).")],
+    participants: Annotated[int, typer.Option(help="Synthetic participants, numbered from 1.")] = 1,
+    trials: Annotated[int, typer.Option(help="Trials per participant.")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed; the same seed gives the same bytes.")] = 0,
+    fmt: Annotated[str, typer.Option("--format", help="mcap, ros1, ros2 or parquet.")] = "mcap",
+    condition: Annotated[str, typer.Option(help="Condition name stored in each log's metadata.")] = "",
+) -> None:
+    """Synthesise logs of a scenario (a name from the list below, or a spec: my_task.py:scenario);
+    each study's conditions are in its page of the docs."""
+    from rich.progress import track
+
+    from ..readers.writers import FORMATS, write_log
+    from ..scenarios import synthesize_logs
+
+    if fmt not in FORMATS:
+        raise ValueError(f"--format must be one of {', '.join(FORMATS)}, not {fmt!r}")
+    suffix = {"mcap": ".mcap", "ros1": ".bag", "ros2": "", "parquet": ".parquet"}[fmt]
+    logs = synthesize_logs(scenario, participants, trials, seed, condition)
+    n = 0
+    for log in track(
+        logs, total=participants * trials, description="synthesising", console=err, transient=True
+    ):
+        write_log(log, out / f"{log.metadata['log_id']}{suffix}", fmt)
+        n += 1
+    err.print(f"wrote {n} {scenario} logs to {out}", markup=False)
+
+
+def _scenario_names() -> str:
+    """The installed scenarios' names, read from the entry points (no study is imported)."""
+    from ..scenarios import REGISTRY
+
+    return ", ".join(REGISTRY.names())
+
+
+synth.__doc__ = f"{synth.__doc__}\n\n    Scenarios: {_scenario_names()}."
+
+
+@commands.command("pipelines")
+def list_pipelines(
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """The registered pipelines, with the streams each reads and its parameters."""
+    from ..pipelines import pipelines
+
+    rows = [
+        {"name": e.name, "inputs": list(e.inputs), "params": e.params(), "summary": e.summary}
+        for e in pipelines().values()
+    ]
+    if json_out:
+        print(json.dumps(rows, indent=2))
+        return
+    from rich.table import Table
+
+    t = Table("pipeline", "reads", "parameters", "what it does")
+    for r in rows:
+        t.add_row(
+            r["name"],
+            " ".join(r["inputs"]),
+            " ".join(f"{k}={v}" for k, v in r["params"].items()),
+            r["summary"],
+        )
+    Console().print(t)
+
+
+PipelineOpt = Annotated[
+    str,
+    typer.Option(
+        "--pipeline",
+        "-p",
+        help="A name from `replay pipelines`, or a factory as my_controller.py:make or package.module:make.",
+    ),
+]
+
+
+@commands.command()
+def run(
+    log: PathArg,
+    pipeline: PipelineOpt,
+    out: Annotated[Path, typer.Option(help="Directory for outputs.parquet and manifest.json.")],
+    seed: Annotated[int, typer.Option(help="Seed of the run's random generator.")] = 0,
+    rate: Annotated[
+        float | None,
+        typer.Option(
+            help="Tick rate of the virtual clock (Hz); default the control rate of the log's scenario "
+            "(50 co-transport, 125 co-manipulation...), else 100."
+        ),
+    ] = None,
+    mapping: MappingOpt = None,
+    param: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--param", "-P", help="A pipeline parameter as NAME=VALUE (repeatable), e.g. model=rf.skops."
+        ),
+    ] = None,
+) -> None:
+    """Replay a log through a pipeline (open loop) and save the run with its manifest."""
+    from ..batch import Job, replay_job, save_job
+    from ..pipelines import find_pipeline
+
+    find_pipeline(pipeline)  # a misspelt name or spec is reported as given, before it is made absolute
+    job = Job(
+        str(log),
+        pipeline,
+        seed,
+        rate or 0.0,
+        tuple(_pipeline_params(param).items()),
+        plugins=load_plugins(),
+        mapping=str(mapping or ""),
+    )
+    result = replay_job(job)
+    manifest = save_job(result, job, out)
+    err.print(f"wrote {out}: {len(result.outputs['intent/probs'])} ticks; manifest {manifest}", markup=False)
+
+
+def _pipeline_params(items: list[str] | None) -> dict[str, Any]:
+    from ..pipelines import parse_params
+
+    return parse_params(items or [])

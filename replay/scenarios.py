@@ -1,0 +1,128 @@
+"""Task worlds and synthetic participants; ``synthesize_logs`` makes a study's trials as logs."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
+
+from .log import Log
+
+if TYPE_CHECKING:
+    from .engine import HumanModel, World
+from .plugins import PluginError, PluginFailure, Registry
+
+
+class Synthesize(Protocol):
+    """A scenario's trial as a log: the same arguments give the same log, bit for bit."""
+
+    def __call__(self, participant: int = 1, trial: int = 1, seed: int = 0, condition: str = "") -> Log: ...
+
+
+class ClosedLoopSetup(Protocol):
+    """The world, human model and task description that re-simulate the participant and trial a
+    log's metadata names, seeded by ``seed``."""
+
+    def __call__(self, metadata: dict, seed: int) -> tuple[World[Any, Any], HumanModel[Any], dict]: ...
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A study's task. ``closed_loop(metadata, seed)`` gives the ``(world, human, scenario)`` that
+    re-simulate the participant and trial a log's metadata names, stepped at ``rate_hz`` for at
+    most ``max_s`` seconds (None: the scenario has no closed loop)."""
+
+    name: str
+    summary: str
+    synthesize: Synthesize
+    closed_loop: ClosedLoopSetup | None = None
+    rate_hz: float = 100.0
+    max_s: float = 30.0
+    #: a recording of the study's own station, read through a mapping, in the scenario's canonical
+    #: streams; None for a log that is not one (``replay.prepare.prepare_log`` tries every scenario)
+    from_recording: Callable[[Log], Log | None] | None = None
+
+    @property
+    def builtin(self) -> bool:
+        return getattr(self.synthesize, "__module__", "").startswith("replay.")
+
+
+def _adapt(name: str, obj: Any) -> Scenario:
+    """A spec names a ``Scenario``, or a function of no arguments that returns one."""
+    if callable(obj) and not isinstance(obj, Scenario):
+        try:
+            obj = obj()
+        except Exception as exc:
+            raise PluginFailure(name, "scenario", exc) from exc
+    if not isinstance(obj, Scenario):
+        raise PluginError(
+            f"{name}: a scenario spec names a replay.scenarios.Scenario, not a {type(obj).__name__}"
+        )
+    if obj.name != name and not REGISTRY.registered(obj.name):
+        REGISTRY.add(obj.name, obj)  # its logs name it by its own name: found again by that
+    return obj
+
+
+REGISTRY: Registry[Scenario] = Registry(
+    "scenarios",
+    "scenario",
+    None,  # ours are entry points too (pyproject.toml), as an outside package's would be
+    _adapt,
+    how_to_add="name a Scenario as my_task.py:scenario or package.module:scenario, register one with "
+    "replay.scenarios.register_scenario in a --plugin module, or declare an entry point in the group "
+    "'hrc_replay.scenarios' (see docs/extending.md)",
+)
+
+
+def register_scenario(scenario: Scenario) -> Scenario:
+    """Register a user's scenario under its name (for a module loaded with ``--plugin``)."""
+    return REGISTRY.add(scenario.name, scenario)
+
+
+def scenarios() -> dict[str, Scenario]:
+    """Every known scenario by name."""
+    return REGISTRY.items()
+
+
+def get_scenario(name: str) -> Scenario:
+    """A scenario by name or spec."""
+    return REGISTRY.get(name)
+
+
+def synthesize_logs(
+    name: str,
+    participants: int = 1,
+    trials: int = 1,
+    seed: int = 0,
+    condition: str = "",
+    first_trial: int = 1,
+) -> Iterator[Log]:
+    """Every (participant, trial) log of scenario ``name``, participants numbered from 1 and
+    trials from ``first_trial``."""
+    scen = get_scenario(name)
+    if participants < 1 or trials < 1:
+        raise ValueError("--participants and --trials must be at least 1")
+    for p in range(1, participants + 1):
+        for t in range(first_trial, first_trial + trials):
+            yield scen.synthesize(participant=p, trial=t, seed=seed, condition=condition)
+
+
+def closed_loop_for(metadata: dict, seed: int, scenario: str = "") -> tuple[Scenario, Any, Any, dict]:
+    """The scenario of a log's metadata (or ``scenario``, a name or spec, where given) and its
+    re-simulation: ``(scenario, world, human, task)``."""
+    name = scenario or str(metadata.get("scenario", ""))
+    scen = get_scenario(name) if scenario else scenarios().get(name)
+    if scen is None or scen.closed_loop is None:
+        with_loop = ", ".join(k for k, v in scenarios().items() if v.closed_loop is not None)
+        raise ValueError(
+            f"closed loop needs a log of a scenario with a world and a human model ({with_loop}), "
+            f"not {name or 'a log without a scenario'!r}"
+        )
+    if scen.builtin:
+        world, human, task = scen.closed_loop(dict(metadata), seed)
+    else:
+        try:
+            world, human, task = scen.closed_loop(dict(metadata), seed)
+        except Exception as exc:  # the user's own scenario failed: a bug to show, not bad input
+            raise PluginFailure(name, "scenario", exc) from exc
+    return scen, world, human, task

@@ -1,0 +1,49 @@
+"""The co-manipulation study's training step: synthesise the training trials, train the pattern
+classifiers, hand the models to the study's pipelines.
+
+A step (``replay.study.TrainingStep``) takes ``(out_dir, participants, trials, progress)`` and
+returns the parameters to pass to the study's pipelines (the trained models' paths) and what the
+design should record. Everything it writes lies under ``out_dir`` (the study's ``train/`` folder),
+so a report rebuilt later shows the same training section.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def train_comanipulation(
+    out: Path, participants: int, trials: int, progress: bool = True
+) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
+    """The co-manipulation classifiers: ``participants`` × ``trials`` synthetic training trials
+    (Tr-S1…Tr-S16 in turn), their 0.16 s feature windows labelled by the ground truth, then the
+    Random Forest and the rules (the quick grid: one configuration each, three cross-validations;
+    ``replay train --grid full`` runs the study's whole grid on the same table)."""
+    from replay.learn.train import table_from_logs, train_models
+    from replay.study_run import write_trials
+
+    paths = write_trials("comanipulation", participants, trials, out / "logs", "training")
+    table = table_from_logs(paths)
+    table.to_parquet(out / "features.parquet", index=False)
+    say = (lambda msg: print(msg, flush=True)) if progress else None
+    result = train_models(table, models=("rf", "rules"), grid="quick", out=out, progress=say)
+    params = {
+        "comanip-ml": {"model": str((out / "models" / "rf.skops").resolve())},
+        "comanip-rb": {"rules": str((out / "models" / "rules.json").resolve())},
+    }
+    best = {fam: info["accuracy"] for fam, info in result["summary"]["families"].items()}
+    design = {
+        "training": {
+            "participants": participants,
+            "trials": trials,
+            "windows": len(table),
+            # windows outside every ground-truth segment (before the human has a target) are unlabelled
+            "labels": {str(k): int(v) for k, v in table["label"].value_counts().sort_index().items() if k},
+            "unlabelled_windows": int((table["label"] == "").sum()),
+            "cv_accuracy": best,
+        },
+        # shown in the report, from the file the training wrote (relative to the comparison's folder)
+        "sections": [{"title": "Training: the interaction-pattern classifiers", "file": "train/table43.md"}],
+    }
+    return params, design

@@ -1,0 +1,205 @@
+"""Co-transport (issue #8): a person guides a shared tray held by a compliant robot to targets.
+
+The world (tray, robot admittance/impedance, F/T sensor) is ``world``, the
+synthetic participant and a trial's plan ``human``. ``synthesize`` makes one
+demonstration (the robot in pure admittance: it complies with the person's intent) or a
+trial's plan; ``closed_loop_setup`` gives the world, person and task that re-simulate a log's
+trial with ``replay.engine.run_closed_loop`` at ``CONTROL_HZ`` for at most ``MAX_S``.
+
+Demonstration streams: ``human/wrench`` at 1 kHz; ``robot/ee_pose``, ``robot/state`` (position
+and the 6-D rotation representation), ``truth/human_target`` and ``truth/target_index`` at
+100 Hz; with ``condition="demo:images"`` also ``camera/top``, a 24x24 top-down image at 15 Hz.
+The demonstration's loop is the closed loop's (the person decides at 50 Hz, the physics runs
+at 1 kHz) with no policy, and its run seed is ``run_seed(...)``: ``run_closed_loop`` with that
+seed and a pipeline that commands no target reproduces the demonstration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from replay import scenarios as registry
+from replay.log import Event, Log, Stream
+from replay.pipelines.base import Command, Context
+
+from .human import (  # noqa: F401 - re-exported
+    STYLES,
+    CotransportHuman,
+    HumanParams,
+    TrialPlan,
+    participant_params,
+    plan_trial,
+)
+from .world import (  # noqa: F401 - the world's names, re-exported
+    CAMERA_HZ,
+    COLUMNS,
+    CONTROL_HZ,
+    GRIP_M,
+    MAX_S,
+    PHYSICS_DT_NS,
+    PHYSICS_HZ,
+    STATE_COLUMNS,
+    STATE_HZ,
+    Z_HOLD_M,
+    CotransportWorld,
+    WorldState,
+)
+
+CONDITIONS = ("", "demo", "demo:images", "plan")
+IMAGE_SIZE = 24
+IMAGE_X = (-0.55, 0.65)  # m: rows of camera/top span x (row 0 nearest the robot) ...
+IMAGE_Y = (-0.6, 0.6)  # ... and columns span y (column 0 at y = -0.6 m, the robot's right)
+TRAY_HALF_WIDTH_M = 0.08
+SPOT_SIGMA_M = 0.035
+SPOT_LEVEL = 0.35  # the candidate target spots' brightness (the tray is 1.0)
+
+
+def run_seed(participant: int, trial: int, seed: int) -> int:
+    """The run seed of a demonstration (its sensor noise and tremor)."""
+    return (seed * 1000 + participant) * 100_000 + trial
+
+
+def metadata(participant: int, trial: int, seed: int, condition: str) -> dict:
+    """A trial's metadata (the log contract's keys, plus the person's parameters, the plan and
+    the task description with targets and start in m, world frame)."""
+    params = participant_params(participant, seed)
+    plan = plan_trial(params, participant, trial, seed)
+    return {
+        "log_id": f"cotransport-p{participant:02d}-t{trial:03d}",
+        "scenario": "cotransport",
+        "participant": participant,
+        "trial": trial,
+        "seed": seed,
+        "style": params.style,
+        "split": "test" if trial % 5 == 0 else "train",
+        "condition": condition,
+        "human_model": params.to_json(),
+        "plan": plan.to_json(),
+        "scenario_description": {
+            "targets": [[x, y, Z_HOLD_M] for x, y, _ in plan.targets],
+            "start": [plan.start[0], plan.start[1], Z_HOLD_M],
+            "grip_m": GRIP_M,
+            "max_s": MAX_S,
+        },
+    }
+
+
+def closed_loop_setup(metadata: dict, seed: int = 0) -> tuple[CotransportWorld, CotransportHuman, dict]:
+    """The world, person and task that re-simulate a co-transport log's trial: the participant
+    and plan are drawn from the log's participant, trial and synthesis seed (``metadata["seed"]``,
+    else ``seed``); the run's noise comes from run_closed_loop's seed."""
+    p = int(metadata.get("participant", 1))
+    trial = int(metadata.get("trial", 1))
+    s = int(metadata.get("seed", seed))
+    params = participant_params(p, s)
+    plan = plan_trial(params, p, trial, s)
+    task = {
+        "targets": [[x, y, Z_HOLD_M] for x, y, _ in plan.targets],
+        "start": [plan.start[0], plan.start[1], Z_HOLD_M],
+        "grip_m": GRIP_M,
+        "max_s": MAX_S,
+        "objects": {},
+    }
+    return CotransportWorld(plan), CotransportHuman(params, plan), task
+
+
+def plan_log(meta: dict) -> Log:
+    """The trial's plan only: the start sample of every world stream and the metadata that
+    ``closed_loop_setup`` re-simulates from."""
+    world, human, task = closed_loop_setup(meta, int(meta.get("seed", 0)))
+    ctx = Context(task, meta, np.random.default_rng(0), int(round(1e9 / CONTROL_HZ)))
+    obs = world.observe(world.reset(ctx))
+    t = np.array([obs.t_ns])
+    streams = [Stream(k, t, v[None, :], *COLUMNS[k]) for k, v in sorted(obs.values.items())]
+    return Log.from_streams(streams, [Event(obs.t_ns, "trial_start", {})], metadata=meta)
+
+
+def render_top(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Top-down images (F, 576) in [0, 1]: the tray (a bright bar from the grasp point
+    ``GRIP_M`` along its heading) over dim Gaussian spots at the candidate targets (K, 2)."""
+    res_x = (IMAGE_X[1] - IMAGE_X[0]) / IMAGE_SIZE
+    res_y = (IMAGE_Y[1] - IMAGE_Y[0]) / IMAGE_SIZE
+    px = IMAGE_X[0] + (np.arange(IMAGE_SIZE) + 0.5) * res_x
+    py = IMAGE_Y[0] + (np.arange(IMAGE_SIZE) + 0.5) * res_y
+    gx, gy = (a.reshape(-1) for a in np.meshgrid(px, py, indexing="ij"))  # row-major: rows are x
+    d2 = (gx[None, :] - targets[:, :1]) ** 2 + (gy[None, :] - targets[:, 1:2]) ** 2
+    spots = SPOT_LEVEL * np.exp(-0.5 * d2 / SPOT_SIGMA_M**2).max(axis=0)
+    ux, uy = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    rx, ry = gx[None, :] - x[:, None], gy[None, :] - y[:, None]
+    along = np.clip(rx * ux + ry * uy, 0.0, GRIP_M)
+    dist = np.hypot(rx - along * ux, ry - along * uy)
+    tray = np.clip((TRAY_HALF_WIDTH_M - dist) / res_x + 0.5, 0.0, 1.0)  # anti-aliased edge
+    return np.maximum(tray, spots[None, :])
+
+
+def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: str = "") -> Log:
+    """One co-transport trial as a log (``condition``: "" or "demo", "demo:images", "plan")."""
+    cond = condition.strip()
+    if cond not in CONDITIONS:
+        raise ValueError(f"unknown cotransport condition {condition!r}; known: demo, demo:images, plan")
+    meta = metadata(participant, trial, seed, cond)
+    if cond == "plan":
+        return plan_log(meta)
+    world, human, task = closed_loop_setup(meta, seed)
+    dt = int(round(1e9 / CONTROL_HZ))
+    ctx = Context(task, meta, np.random.default_rng(run_seed(participant, trial, seed)), dt)
+    state = world.reset(ctx)
+    human.reset(ctx)
+    no_target = Command()
+    s0 = state
+    rows: list[tuple] = [(*s0.wrench, s0.x, s0.y, s0.z, s0.yaw, float(s0.index))]
+    while True:
+        action = human.act(state.t_ns, world.observe(state))
+        if world.done(state):
+            break
+        state = world.advance(state, no_target, action, dt, rows)
+    a = np.array(rows)
+    n = len(a)
+    t_fast = s0.t_ns + np.arange(n, dtype=np.int64) * PHYSICS_DT_NS
+    slow = np.arange(0, n, int(round(PHYSICS_HZ / STATE_HZ)))
+    x, y, z, yaw = a[slow, 6], a[slow, 7], a[slow, 8], a[slow, 9]
+    c, s = np.cos(yaw), np.sin(yaw)
+    zeros = np.zeros_like(x)
+    pose = np.column_stack([x, y, z, zeros, zeros, np.sin(0.5 * yaw), np.cos(0.5 * yaw)])
+    rot = np.column_stack([x, y, z, c, s, zeros, -s, c, zeros])
+    idx = a[slow, 10].astype(int)
+    targets = np.array(task["targets"])
+    t_slow = t_fast[slow]
+    streams = [
+        Stream("human/wrench", t_fast, a[:, :6], *COLUMNS["human/wrench"]),
+        Stream("robot/ee_pose", t_slow, pose, *COLUMNS["robot/ee_pose"]),
+        Stream("robot/state", t_slow, rot, *COLUMNS["robot/state"]),
+        Stream("truth/human_target", t_slow, targets[idx], *COLUMNS["truth/human_target"]),
+        Stream("truth/target_index", t_slow, idx.astype(float), *COLUMNS["truth/target_index"]),
+    ]
+    if cond == "demo:images":
+        span = int(t_fast[-1] - t_fast[0])
+        k = np.arange(int(span * CAMERA_HZ // 1e9) + 1)
+        t_cam = s0.t_ns + np.round(k * (1e9 / CAMERA_HZ)).astype(np.int64)
+        row = (t_cam - s0.t_ns) // PHYSICS_DT_NS  # the latest 1 kHz state at each frame
+        img = render_top(a[row, 6], a[row, 7], a[row, 9], targets[:, :2])
+        cols = tuple(f"px[{i}]" for i in range(IMAGE_SIZE * IMAGE_SIZE))
+        streams.append(Stream("camera/top", t_cam, img, cols, ("1",) * len(cols), "camera_top"))
+    return Log.from_streams(streams, world.events(state), metadata=meta)
+
+
+__all__ = [
+    "CotransportHuman",
+    "CotransportWorld",
+    "closed_loop_setup",
+    "plan_log",
+    "render_top",
+    "run_seed",
+    "synthesize",
+]
+
+
+#: the scenario as the registry knows it (entry point ``hrc_replay.scenarios``, name "cotransport")
+SCENARIO = registry.Scenario(
+    "cotransport",
+    "a person guides a 1 m tray held by a compliant robot to changing targets by force (issue #8)",
+    synthesize,
+    closed_loop_setup,
+    rate_hz=CONTROL_HZ,
+    max_s=MAX_S,
+)
