@@ -12,8 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CORE = {
     "__init__.py", "__main__.py", "atomic.py", "batch.py", "engine.py", "kinematics.py", "log.py",
-    "plugins.py", "prepare.py", "run.py", "scaffold.py", "scenarios.py", "stats.py", "study.py",
-    "study_run.py",
+    "motion.py", "plugins.py", "prepare.py", "run.py", "scaffold.py", "scenarios.py", "stats.py",
+    "study.py", "study_run.py",
 }  # fmt: skip
 FOLDERS = {
     "bench", "cli", "features", "labeling", "learn", "metrics", "pipelines", "readers", "report",
@@ -82,7 +82,7 @@ def test_the_import_linter_contracts_hold():
         pytest.skip("import-linter is not installed (the dev extra installs it)")
     res = subprocess.run([str(lint)], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout[-3000:]
-    assert res.stdout.count("KEPT") >= 5
+    assert res.stdout.count("KEPT") >= 6
 
 
 def test_the_package_root_holds_the_core_and_the_folders():

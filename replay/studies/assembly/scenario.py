@@ -16,7 +16,7 @@ study's Table 1); the robot hovers its camera over each one for a photo. Precede
 Constraint codes (the log's ``task/constraints`` stream and the pipelines): 1 robot, 2 human,
 3 free. ``task/min_times`` holds each piece's minimum human task time (s).
 
-The hand makes minimum-jerk reaches (``reaching.reach_path``) between pieces, works on each
+The hand makes minimum-jerk reaches (``replay.motion.reach_path``) between pieces, works on each
 for its duration (at least the minimum time) and picks its order with variability across
 synthetic participants (each draws a preferred order and speeds from the participant seed);
 it never starts WP3 before the robot's photo of it and waits where it is until then; with every
@@ -46,9 +46,9 @@ import pinocchio as pin
 
 from replay import scenarios as registry
 from replay.log import EPOCH_NS, POSE_COLUMNS, POSE_UNITS, TWIST_COLUMNS, TWIST_UNITS, Event, Log, Stream
+from replay.motion import reach_path
 from replay.pipelines.assembly import HOVER_M, HOVER_RAD, PHOTO_S  # one photo rule for world and robot
 from replay.pipelines.base import Command, Context, Observation
-from replay.studies.reaching.scenario import reach_path
 
 ROBOT, HUMAN, FREE = 1, 2, 3  # constraint codes
 WORKPIECES = ("WP1", "WP2", "WP3", "WP4")

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from replay.motion import min_jerk
 from replay.pipelines.base import Context, Observation
-from replay.studies.reaching.scenario import min_jerk
 
 PHASES = ("wait", "reach", "grasp", "carry", "place", "return")
 RULES = ("left-first", "right-first", "nearest-first", "random")

@@ -24,6 +24,7 @@ import numpy as np
 
 from replay import scenarios as registry
 from replay.log import EPOCH_NS, POSE_COLUMNS, POSE_UNITS, Event, Log, Stream, object_pose_stream
+from replay.motion import reach_path
 from replay.pipelines.base import Command, Context, Observation
 
 DEFAULT_OBJECTS = {"A": (-0.2, 0.0, 0.05), "B": (0.0, 0.0, 0.05), "C": (0.2, 0.0, 0.05)}
@@ -50,25 +51,6 @@ def participant_style(participant: int, seed: int = 0) -> Style:
         noise_m=float(rng.uniform(0.0005, 0.002)),
         p_change=float(rng.uniform(0.1, 0.4)),
     )
-
-
-def min_jerk(tau: np.ndarray) -> np.ndarray:
-    """Minimum-jerk profile s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, clamped to [0, 1]."""
-    t = np.clip(tau, 0.0, 1.0)
-    return t**3 * (10 - 15 * t + 6 * t**2)
-
-
-def reach_path(
-    t_s: np.ndarray, start: np.ndarray, goal: np.ndarray, t0: float, duration: float, curvature: float
-) -> np.ndarray:
-    """Positions (N, 3) of a bowed minimum-jerk reach from ``start`` to ``goal``, beginning at ``t0``."""
-    tau = (t_s - t0) / duration
-    s = min_jerk(tau)[:, None]
-    d = goal - start
-    side = np.array([-d[1], d[0], 0.0])
-    side = side / max(np.linalg.norm(side), 1e-9)
-    bow = curvature * np.sin(np.pi * np.clip(tau, 0, 1))[:, None] * side
-    return start + s * d + bow
 
 
 @dataclass(frozen=True)

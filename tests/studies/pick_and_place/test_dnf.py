@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from replay.motion import min_jerk
 from replay.pipelines import dnf, make_pipeline
 from replay.pipelines.base import Context, Observation
-from replay.studies.reaching.scenario import min_jerk
 
 SLOTS = np.array(dnf.OBJECT_SLOTS_CM)
 X = dnf.sample_positions()
