@@ -86,14 +86,20 @@ class _Recorder:
         self.target = np.full((n, 3), np.nan)
         self.target_id = np.full(n, -1.0)
         self.debug: dict[str, np.ndarray] = {}  # name -> (T, k), NaN on ticks without that array
+        self._goal_index: dict[str, float] = {}  # a goal's first index, as goals.index gives it
+        for k, goal in enumerate(self.goals):
+            self._goal_index.setdefault(goal, float(k))
 
     def put(self, i: int, intent: Intent, cmd: Command) -> None:
+        # called once a tick on the step path: each line here is paid 1,000 times a log second
         if len(intent.probs):
             self.probs[i] = intent.probs
         self.twist[i] = cmd.twist
         self.wrench[i] = cmd.wrench
         self.target[i] = cmd.target
-        self.target_id[i] = self.goals.index(cmd.target_id) if cmd.target_id in self.goals else -1
+        self.target_id[i] = self._goal_index.get(cmd.target_id, -1.0)
+        if not (intent.debug or cmd.debug):
+            return
         for name, arr in {**intent.debug, **cmd.debug}.items():
             row = np.atleast_1d(np.asarray(arr, dtype=np.float64)).reshape(-1)
             if name not in self.debug:
@@ -133,6 +139,33 @@ def _context(log_meta: Mapping[str, Any], scenario: Mapping[str, Any], seed: int
     return Context(scenario, dict(log_meta), np.random.default_rng(seed), dt)
 
 
+def _step_loop(block: ObservationBlock, pipeline: Pipeline, rec: _Recorder) -> None:
+    """The step-by-step path: at each tick, the latest sample of each stream seen so far.
+
+    Its cost per tick is the engine's overhead on a user's controller, so the block is turned into
+    Python lists once (rows as views, stamps as ints) and each tick only picks from them; from the
+    tick where every stream has started, the same dict of rows is built without the checks."""
+    names = list(block.values)
+    rows = [list(block.values[n]) for n in names]
+    stamps = [block.stamp_ns[n].tolist() for n in names]
+    ticks = block.ticks.tolist()
+    # the first tick at which every stream has a sample (stamps only grow along the ticks)
+    started = max((next((i for i, s in enumerate(st) if s >= 0), len(ticks)) for st in stamps), default=0)
+    step, put = pipeline.step, rec.put
+    columns = list(zip(names, rows, stamps, strict=True))
+    for i, t in enumerate(ticks):
+        if i >= started:
+            seen = {n: r[i] for n, r, _ in columns}
+            at = {n: st[i] for n, _, st in columns}
+        else:
+            seen, at = {}, {}
+            for n, r, st in columns:
+                if st[i] >= 0:
+                    seen[n], at[n] = r[i], st[i]
+        intent, cmd = step(t, Observation(t, seen, at))
+        put(i, intent, cmd)
+
+
 def run_open_loop(
     log: Log,
     pipeline: Pipeline,
@@ -166,12 +199,7 @@ def run_open_loop(
             rec.wrench[:] = result.wrench
         rec.debug = dict(result.debug)
     else:
-        names = list(block.values)
-        for i, t in enumerate(ticks):
-            seen = {n: block.values[n][i] for n in names if block.stamp_ns[n][i] >= 0}
-            obs = Observation(int(t), seen, {n: int(block.stamp_ns[n][i]) for n in seen})
-            intent, cmd = pipeline.step(int(t), obs)
-            rec.put(i, intent, cmd)
+        _step_loop(block, pipeline, rec)
     streams, events = rec.streams()
     config = RunConfig(pipeline.name, seed, rate_hz, "open", dict(pipeline.params))
     meta = {

@@ -181,18 +181,39 @@ def memory_benchmark(hours: float, workdir: Path, progress: bool) -> dict[str, A
     return out
 
 
+def _wrench_log(seconds: float = 60.0, hz: float = 1000.0):
+    """A ``seconds`` log of one ``human/wrench`` stream at ``hz`` (smooth, seeded)."""
+    from ..log import EPOCH_NS, WRENCH_COLUMNS, WRENCH_UNITS, Log, Stream
+
+    n = int(seconds * hz)
+    t_s = np.arange(n) / hz
+    t_ns = EPOCH_NS + np.round(t_s * 1e9).astype(np.int64)
+    phase = np.random.default_rng(0).uniform(0, 2 * np.pi, 6)
+    values = 10.0 * np.sin(2 * np.pi * 0.3 * t_s[:, None] + phase)
+    return Log.from_streams([Stream("human/wrench", t_ns, values, WRENCH_COLUMNS, WRENCH_UNITS, "world")])
+
+
 def engine_benchmark(repeats: int, progress: bool) -> dict[str, Any]:
-    """Open-loop replay of ``complementary-goal`` over a 60 s reaching log with a 1 kHz hand
-    stream, ticking at 1 kHz: log seconds per wall second, vectorised and step by step."""
+    """Open-loop replay at 1 kHz ticks, in log seconds per wall second (medians of ``repeats``,
+    interleaved): ``complementary-goal`` over a 60 s reaching log with a 1 kHz hand stream,
+    vectorised and step by step; and, over 60 s of a 1 kHz wrench stream, step by step, a pipeline
+    that does nothing (``step_overhead_us``: the engine's own cost per tick) and a short proportional
+    controller written as a user would write it (``step_x_realtime``; ``replay.bench.controllers``)."""
     from ..engine import run_open_loop
     from ..pipelines import make_pipeline
     from ..scenarios import get_scenario
+    from .controllers import null_pipeline, proportional_pipeline
 
     synthesize = get_scenario("reaching").synthesize  # the baselines' task
 
     log = synthesize(1, 1, seed=0, hand_hz=1000.0, hold_s=60.0)
     duration = (log.end_ns - log.start_ns) / 1e9
+    wrench = _wrench_log()
+    wrench_s = (wrench.end_ns - wrench.start_ns) / 1e9
+    ticks = len(wrench["human/wrench"])
     rates: dict[str, list[float]] = {"vectorised": [], "step": []}
+    null_us: list[float] = []
+    user: list[float] = []
     for i in range(repeats):
         if progress:
             print(f"  engine run {i + 1}/{repeats}", file=sys.stderr)
@@ -201,12 +222,21 @@ def engine_benchmark(repeats: int, progress: bool) -> dict[str, Any]:
             t0 = time.perf_counter()
             run_open_loop(log, pipe, rate_hz=1000.0, seed=0, vectorised=mode == "vectorised")
             rates[mode].append(duration / (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        run_open_loop(wrench, null_pipeline(), rate_hz=1000.0, seed=0, vectorised=False)
+        null_us.append((time.perf_counter() - t0) / ticks * 1e6)
+        t0 = time.perf_counter()
+        run_open_loop(wrench, proportional_pipeline(), rate_hz=1000.0, seed=0, vectorised=False)
+        user.append(wrench_s / (time.perf_counter() - t0))
     return {
         "log_duration_s": round(duration, 3),
         "tick_hz": 1000.0,
         "pipeline": "complementary-goal",
         "open_loop_x_realtime": round(statistics.median(rates["vectorised"]), 1),
         "step_by_step_x_realtime": round(statistics.median(rates["step"]), 1),
+        "step_overhead_us": round(statistics.median(null_us), 3),
+        "step_x_realtime": round(statistics.median(user), 1),
+        "step_ticks": ticks,
     }
 
 
@@ -293,6 +323,9 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             f"{e['tick_hz']:.0f} Hz ticks):",
             f"  open loop, vectorised:   x{e['open_loop_x_realtime']} real time",
             f"  open loop, step by step: x{e['step_by_step_x_realtime']} real time",
+            f"  step path, a pipeline that does nothing: {e['step_overhead_us']} us a tick"
+            f" (x{1e6 / e['step_overhead_us'] / e['tick_hz']:.0f} real time before the user's code)",
+            f"  step path, a short proportional controller: x{e['step_x_realtime']} real time",
         ]
     if "sweep" in result:
         s = result["sweep"]

@@ -14,6 +14,12 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+# the defaults of Intent and Command, copied for each value: a copy of a small array costs a third
+# of making one (np.full is slow), and a controller runs once a tick
+_EMPTY = np.empty(0)
+_ZEROS6 = np.zeros(6)
+_NAN3 = np.full(3, np.nan)
+
 
 @dataclass(frozen=True)
 class Context:
@@ -51,7 +57,7 @@ class Intent:
     """A belief about the human: probabilities over named goals, and debug arrays to record."""
 
     goals: tuple[str, ...] = ()
-    probs: np.ndarray = field(default_factory=lambda: np.empty(0))
+    probs: np.ndarray = field(default_factory=_EMPTY.copy)
     debug: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
@@ -71,12 +77,12 @@ class Command:
     held object of its own accord (an attractive field, an extra damping), for controllers of
     physical interaction; zero otherwise."""
 
-    twist: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    target: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    twist: np.ndarray = field(default_factory=_ZEROS6.copy)
+    target: np.ndarray = field(default_factory=_NAN3.copy)
     target_id: str = ""
     mode: str = ""
     debug: dict[str, np.ndarray] = field(default_factory=dict)
-    wrench: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    wrench: np.ndarray = field(default_factory=_ZEROS6.copy)
 
 
 @dataclass(frozen=True)
