@@ -171,3 +171,31 @@ def test_closed_loop_jobs_are_the_same_on_dask_and_need_a_world(logs, tmp_path, 
     assert bad.status == "error" and "closed loop needs a log of a scenario with a world" in bad.error
     with pytest.raises(ValueError, match="'open' or 'closed'"):
         Job(logs[0], "nearest-goal", mode="sideways")
+
+
+def test_a_cluster_of_separate_processes_writes_the_serial_bytes(tmp_path):
+    """`dask scheduler` and two `dask worker` commands, as a lab runs them: a sweep and a whole
+    `replay compare --scheduler` give the same files as serial ones."""
+    from typer.testing import CliRunner
+
+    from replay.cli import app
+    from replay.testing.cluster import process_cluster
+
+    logs = _logs(tmp_path / "logs", 3)
+    jobs = plan(logs, PIPELINES, [0, 1], vectorised=False)
+    serial = run_sweep(jobs, tmp_path / "serial", progress=False)
+    runner = CliRunner()
+    compare = ["compare", "--logs", str(tmp_path / "logs"), "--pipelines", ",".join(PIPELINES)]
+    res = runner.invoke(app, [*compare, "--out", str(tmp_path / "cmp-serial")])
+    assert res.exit_code == 0, res.output
+    with process_cluster(2) as address:
+        dask = run_sweep(jobs, tmp_path / "dask", executor="dask", scheduler=address, progress=False)
+        res = runner.invoke(
+            app, [*compare, "--executor", "dask", "--scheduler", address, "--out", str(tmp_path / "cmp-dask")]
+        )
+        assert res.exit_code == 0, res.output
+    assert serial.statuses() == dask.statuses() == ["ok"] * len(jobs)
+    for name in FILES:
+        assert (serial.out_dir / name).read_bytes() == (dask.out_dir / name).read_bytes(), name
+    for name in ("metrics.parquet", "metrics.csv"):
+        assert (tmp_path / "cmp-serial" / name).read_bytes() == (tmp_path / "cmp-dask" / name).read_bytes()

@@ -240,6 +240,59 @@ def engine_benchmark(repeats: int, progress: bool) -> dict[str, Any]:
     }
 
 
+def process_cluster_benchmark(
+    n_jobs: int, work: Path, repeats: int = 3, workers: int = 2, rate_hz: float = 2000.0
+) -> dict[str, Any]:
+    """The sweep benchmark's jobs on a cluster of separate processes (``dask scheduler`` and
+    ``workers`` ``dask worker`` commands, ``replay.testing.cluster``), against serial runs,
+    alternating: median times, the speed-up, and whether the files are identical."""
+    from ..batch import SWEEP_FILES, plan, run_sweep
+    from ..readers.writers import write_mcap
+    from ..scenarios import get_scenario
+    from ..testing.cluster import process_cluster
+
+    synthesize = get_scenario("reaching").synthesize
+    (work / "logs").mkdir(parents=True, exist_ok=True)
+    logs = []
+    for participant in range(1, -(-n_jobs // 4) + 1):  # two trials each, two pipelines per log
+        for trial in (1, 2):
+            logs.append(work / "logs" / f"reaching-p{participant:02d}-t{trial}.mcap")
+            write_mcap(synthesize(participant, trial, seed=0), logs[-1])
+    jobs = plan(logs, ("nearest-goal", "complementary-goal"), [0], rate_hz, vectorised=False)[:n_jobs]
+    times: dict[str, list[float]] = {"serial": [], "cluster": []}
+    outputs = set()
+    t0 = time.perf_counter()
+    with process_cluster(workers) as address:
+        startup = time.perf_counter() - t0
+        run_sweep(jobs[: 2 * workers], work / "warm", "dask", scheduler=address, resume=False, progress=False)
+        for i in range(repeats):
+            for name in times:
+                out = work / f"{name}-{i}"
+                t0 = time.perf_counter()
+                res = run_sweep(
+                    jobs,
+                    out,
+                    "dask" if name == "cluster" else "serial",
+                    scheduler=address if name == "cluster" else None,
+                    resume=False,
+                    progress=False,
+                )
+                times[name].append(time.perf_counter() - t0)
+                if any(s != "ok" for s in res.statuses()):
+                    raise RuntimeError(f"{name}: bench jobs failed: {res.statuses()}")
+                outputs.add(tuple((out / f).read_bytes() for f in SWEEP_FILES))
+    median = {k: statistics.median(v) for k, v in times.items()}
+    return {
+        "jobs": len(jobs),
+        "workers": workers,
+        "startup_s": round(startup, 3),
+        "serial_s": round(median["serial"], 3),
+        "cluster_s": round(median["cluster"], 3),
+        "speedup": round(median["serial"] / median["cluster"], 3),
+        "identical": len(outputs) == 1,
+    }
+
+
 @dataclass(frozen=True)
 class BenchSection:
     """A study's section of ``replay bench``: ``run(work_dir, progress)`` returns its JSON figures,
@@ -292,6 +345,14 @@ def run_benchmarks(
             result["sweep"] = bench_sweep(
                 sweep_jobs, 2, work / "sweep", repeats=sweep_repeats, rate_hz=sweep_rate_hz
             )
+            if progress:
+                print(
+                    "sweep on a cluster of separate processes (dask scheduler, 2 dask workers)",
+                    file=sys.stderr,
+                )
+            result["cluster"] = process_cluster_benchmark(
+                sweep_jobs, work / "cluster", repeats=sweep_repeats, rate_hz=sweep_rate_hz
+            )
         for name, section in SECTIONS.items().items():
             if name in skip:
                 continue
@@ -334,6 +395,13 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             f"  serial {s['serial_s']} s, running 2-worker Dask cluster {s['dask_s']} s: x{s['speedup']}",
             f"  with its own cluster started and closed: {s['cold_s']} s, x{s['cold_speedup']}",
             f"  warm process pool: x{s['pool_speedup']}; identical files: {s['identical']}",
+        ]
+    if "cluster" in result:
+        c = result["cluster"]
+        lines += [
+            f"sweep on `dask scheduler` + {c['workers']} `dask worker` processes ({c['jobs']} jobs):",
+            f"  serial {c['serial_s']} s, cluster {c['cluster_s']} s: x{c['speedup']} "
+            f"(start-up {c['startup_s']} s); identical files: {c['identical']}",
         ]
     for section in SECTIONS.items().values():
         if section.key in result:
