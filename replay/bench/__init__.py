@@ -89,6 +89,42 @@ def _median_rate(fn: Callable[[], Any], n_msgs: int, times: list[float]) -> Any:
     return result
 
 
+def _decompress_only(path: Path) -> int:
+    """Every chunk of an MCAP file decompressed with zstandard (or lz4), nothing else done: the
+    chunks found from the summary's chunk index, the file read whole, each chunk's records
+    decompressed. The limit a reader of that file approaches; returns the decompressed bytes, so the
+    work cannot be skipped."""
+    import struct
+
+    import lz4.frame
+    import zstandard
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        f.seek(0)
+        data = f.read()
+    zstd = zstandard.ZstdDecompressor()
+    total = 0
+    for index in summary.chunk_indexes if summary is not None else ():
+        # a Chunk record: opcode, length, start/end time, uncompressed size and CRC, compression
+        at = index.chunk_start_offset + 1 + 8 + 8 + 8
+        size = struct.unpack_from("<Q", data, at)[0]
+        at += 8 + 4
+        n = struct.unpack_from("<I", data, at)[0]
+        compression = data[at + 4 : at + 4 + n].decode()
+        at += 4 + n
+        length = struct.unpack_from("<Q", data, at)[0]
+        body = data[at + 8 : at + 8 + length]
+        if compression == "zstd":
+            total += len(zstd.decompress(body, max_output_size=size))
+        elif compression == "lz4":
+            total += len(lz4.frame.decompress(body))
+        else:
+            total += len(body)
+    return total
+
+
 def reader_benchmark(duration_s: float, repeats: int, workdir: Path, progress: bool) -> dict[str, Any]:
     from ..readers.writers import write_mcap, write_ros2
 
@@ -97,7 +133,7 @@ def reader_benchmark(duration_s: float, repeats: int, workdir: Path, progress: b
     mcap_path, bag_path = workdir / "bench.mcap", workdir / "bench_bag"
     write_mcap(log, mcap_path)
     write_ros2(log, bag_path, storage="mcap")
-    rates: dict[str, list[float]] = {"mcap": [], "rosbags": [], "replay": [], "replay_bag": []}
+    rates: dict[str, list[float]] = {"mcap": [], "rosbags": [], "replay": [], "replay_bag": [], "limit": []}
     results = {}
     for i in range(repeats):
         if progress:
@@ -107,6 +143,7 @@ def reader_benchmark(duration_s: float, repeats: int, workdir: Path, progress: b
         results["rosbags"] = _median_rate(lambda: _values_rosbags(bag_path), n_msgs, rates["rosbags"])
         results["replay"] = _median_rate(lambda: _values_replay(mcap_path), n_msgs, rates["replay"])
         results["replay_bag"] = _median_rate(lambda: _values_replay(bag_path), n_msgs, rates["replay_bag"])
+        _median_rate(lambda: _decompress_only(mcap_path), n_msgs, rates["limit"])
     identical = all(
         np.array_equal(results["replay"][k], results[other][k])
         for other in ("mcap", "rosbags", "replay_bag")
@@ -123,6 +160,9 @@ def reader_benchmark(duration_s: float, repeats: int, workdir: Path, progress: b
         "replay_bag_msgs_per_s": round(med["replay_bag"]),
         "speedup_vs_mcap": round(med["replay"] / med["mcap"], 2),
         "speedup_vs_rosbags": round(med["replay_bag"] / med["rosbags"], 2),
+        # the decompression-only limit: every chunk decompressed, nothing decoded (messages over that time)
+        "limit_msgs_per_s": round(med["limit"]),
+        "fraction_of_limit": round(med["replay"] / med["limit"], 3),
         "identical_values": bool(identical),
     }
 
@@ -375,6 +415,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         f"  replay (MCAP file)        {r['replay_msgs_per_s']:>12,} msg/s   x{r['speedup_vs_mcap']} vs mcap",
         f"  replay (ROS2 bag)         {r['replay_bag_msgs_per_s']:>12,} msg/s"
         f"   x{r['speedup_vs_rosbags']} vs rosbags",
+        f"  decompression alone       {r['limit_msgs_per_s']:>12,} msg/s   our reader"
+        f" {r['fraction_of_limit']} of it",
         f"  identical values: {r['identical_values']}",
     ]
     if "engine" in result:

@@ -66,3 +66,19 @@ def test_streams_that_start_late_are_absent_until_their_first_sample():
     assert names[40_000_000] == ("a/wrench",) and names[50_000_000] == ("a/wrench", "b/wrench")
     stamps = {t: s for t, _, s in seen_at}
     assert stamps[50_000_000] == {"a/wrench": 50_000_000, "b/wrench": 45_000_000}
+
+
+def test_the_decompression_limit_decompresses_every_chunk(tmp_path):
+    """The reader's limit reads each chunk from the summary's index: all of their bytes, exactly."""
+    from mcap.reader import make_reader
+
+    from replay.bench import _decompress_only
+    from replay.readers.writers import write_mcap
+    from replay.testing.synthetic import comanipulation_like
+
+    path = tmp_path / "bench.mcap"
+    write_mcap(comanipulation_like(5.0), path)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert len(summary.chunk_indexes) >= 1
+    assert _decompress_only(path) == sum(c.uncompressed_size for c in summary.chunk_indexes)
