@@ -21,14 +21,19 @@ A mapping is a TOML file::
 
     [table]                       # CSV / Parquet only
     time_column = "time"          # optional: the column holding time ...
-    time_unit = "s"               # ... in s, ms, us or ns
+    time_unit = "s"               # ... in s, ms, us or ns (default: the header's unit, else s)
     rate_hz = 1000.0              # or: no time column, samples at this rate from t = 0
+    skip_rows = 1                 # CSV: lines above the header (a title); default: recognised
+    delimiter = ";"               # CSV: one character, or "\t"; default: sniffed
+    decimal = ","                 # CSV: "." or ","; default: sniffed
+    comment = "#"                 # CSV: lines starting with it are skipped; default: none
 
 Unknown keys are errors, so that a typo is not silently ignored.
 """
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,9 +62,75 @@ class StreamRule:
 
 @dataclass(frozen=True)
 class TableOptions:
+    """``[table]``: how a CSV / Parquet table is laid out. ``None`` means "not set": the
+    reader then sniffs it (delimiter, decimal mark, title lines) or takes the header's unit."""
+
     time_column: str | None = None
-    time_unit: str = "s"
+    time_unit: str | None = None
     rate_hz: float | None = None
+    skip_rows: int | None = None
+    delimiter: str | None = None
+    decimal: str | None = None
+    comment: str | None = None
+
+
+TABLE_KEYS = ("comment", "decimal", "delimiter", "rate_hz", "skip_rows", "time_column", "time_unit")
+
+
+def _table_options(table: Any, path: str) -> TableOptions:
+    """The ``[table]`` section, checked key by key: each error names the key."""
+    if not isinstance(table, dict):
+        raise LogReadError(path, "[table]", f"must be a table of keys, not {type(table).__name__}")
+    for key in table:
+        if key not in TABLE_KEYS:
+            close = difflib.get_close_matches(str(key), TABLE_KEYS, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise LogReadError(
+                path, "[table]", f"unknown key {key!r} ({hint}allowed: {', '.join(TABLE_KEYS)})"
+            )
+
+    def text(key: str) -> str | None:
+        value = table.get(key)
+        if value is not None and not isinstance(value, str):
+            raise LogReadError(path, f"[table] {key}", f"must be a string, not {value!r}")
+        return value
+
+    def char(key: str, allowed: str | None = None) -> str | None:
+        value = text(key)
+        if value is None:
+            return None
+        if len(value) != 1 or value in '\r\n"':
+            problem = f'must be one character (a tab is "\\t"), not {value!r}'
+            raise LogReadError(path, f"[table] {key}", problem)
+        if allowed is not None and value not in allowed:
+            raise LogReadError(path, f"[table] {key}", f"must be one of {list(allowed)}, not {value!r}")
+        return value
+
+    unit = text("time_unit")
+    if unit is not None and unit not in TIME_UNITS:
+        raise LogReadError(path, "[table] time_unit", f"must be one of {sorted(TIME_UNITS)}, not {unit!r}")
+    rate = table.get("rate_hz")
+    if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0):
+        raise LogReadError(path, "[table] rate_hz", f"must be a positive number, not {rate!r}")
+    skip = table.get("skip_rows")
+    if skip is not None and (isinstance(skip, bool) or not isinstance(skip, int) or skip < 0):
+        raise LogReadError(path, "[table] skip_rows", f"must be a whole number >= 0, not {skip!r}")
+    delimiter, decimal = char("delimiter"), char("decimal", ".,")
+    comment = char("comment")
+    if delimiter is not None and delimiter == (decimal or "."):
+        problem = f"{delimiter!r} is also the decimal mark; set [table] decimal or another delimiter"
+        raise LogReadError(path, "[table] delimiter", problem)
+    if comment is not None and comment in (delimiter, decimal):
+        raise LogReadError(path, "[table] comment", f"{comment!r} is also the delimiter or the decimal mark")
+    return TableOptions(
+        text("time_column"),
+        unit,
+        float(rate) if rate is not None else None,
+        skip,
+        delimiter,
+        decimal,
+        comment,
+    )
 
 
 @dataclass(frozen=True)
@@ -96,10 +167,18 @@ def load_mapping(path: str | Path) -> MappingSpec:
     if not p.is_file():
         raise LogReadError(p, "", "mapping file not found")
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        data = tomllib.loads(p.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise LogReadError(p, f"byte {exc.start}", "not UTF-8 text, so not a TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
         raise LogReadError(p, "", f"not valid TOML: {exc}") from None
-    return mapping_from_dict(data, str(p))
+    except (OSError, RecursionError) as exc:
+        raise LogReadError(p, "", f"cannot be read as TOML: {type(exc).__name__}") from None
+    try:
+        return mapping_from_dict(data, str(p))
+    except (TypeError, ValueError, AttributeError, OverflowError) as exc:
+        # a value of the wrong kind (a table where a list belongs, text where a number does)
+        raise LogReadError(p, "", f"a value has the wrong type: {exc}") from None
 
 
 def mapping_from_dict(data: dict[str, Any], path: str = "<mapping>") -> MappingSpec:
@@ -135,15 +214,11 @@ def mapping_from_dict(data: dict[str, Any], path: str = "<mapping>") -> MappingS
                 time=entry.get("time"),
             )
         )
-    table = data.get("table", {})
-    _take(table, {"time_column", "time_unit", "rate_hz"}, "[table]", path)
-    unit = table.get("time_unit", "s")
-    if unit not in TIME_UNITS:
-        raise LogReadError(path, "[table] time_unit", f"must be one of {sorted(TIME_UNITS)}, not {unit!r}")
+    table = _table_options(data.get("table", {}), path)
     return MappingSpec(
         time=time,
         clock_offset_s=float(data.get("clock_offset_s", 0.0)),
         streams=tuple(rules),
-        table=TableOptions(table.get("time_column"), unit, table.get("rate_hz")),
+        table=table,
         source=path,
     )

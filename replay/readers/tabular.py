@@ -1,15 +1,41 @@
 """Tables as logs: reading CSV and Parquet files, writing Parquet (lossless) and CSV (wide).
 
 ``read_table`` tells the two formats apart by content, not by suffix: a Parquet file starts
-with the bytes ``PAR1``; anything else is read as CSV (comma separated, UTF-8, first row the
-header).
+with the bytes ``PAR1``; anything else is read as CSV, if it is text.
+
+CSV as lab software writes it
+    The file must be UTF-8 (a BOM is allowed) or UTF-16 with a BOM; a file whose first KiB
+    holds NUL bytes or many control characters is "not a text table" and is never parsed,
+    and one that is not UTF-8 is an error naming the line (no bytes of it are shown).
+    What the mapping's ``[table]`` does not set is sniffed from the first 50 lines: the
+    delimiter (``,`` ``;`` tab ``|``: the one for which most lines have the same number of
+    fields, more than one, below a header line that has a word in it), lines above the
+    header (a title: lines with another number of fields, none of them all numbers; the
+    log's warnings say how many were skipped) and the decimal mark (``,`` when the
+    delimiter is not ``,`` and the cells have decimal commas and no decimal points).
+    ``skip_rows`` skips that many lines (blank ones too) above the header, ``comment``
+    leaves out every line that starts with it. Decimal commas become points before any
+    number is read, so values and times are exact as below.
+
+Units after the names
+    ``Fx (N)``, ``x [mm]``: names are matched (by conventions and by the mapping) without
+    the unit, and a unit we know becomes the stream's, values converted to SI: N, kN;
+    N·m (``Nm``, ``N*m``, ``N.m``), N·mm; m, cm, mm; s, ms, us, ns; rad, deg (``°``);
+    m/s, mm/s; rad/s, deg/s; m/s² (``m/s^2``). Powers of ten shift the exponent of the
+    decimal text (``12.5`` mm is the double nearest 0.0125, not ``12.5 / 1000``); degrees
+    are multiplied by pi/180. Another unit is dropped from the name, with a warning, and
+    the values are kept. A time column's unit (``Time (ms)``) is its time unit, unless
+    ``[table] time_unit`` says otherwise. A ``[[stream]]`` entry that sets ``units`` or a
+    ``scale`` takes its columns' values as they are. Where two names would become the
+    same, both keep their units.
 
 Time
     The time column is the one named by the mapping's ``[table] time_column`` (in its
-    ``time_unit``), else the first of these present (names compared case-insensitively):
-    ``t_ns`` (ns), ``time``, ``t``, ``timestamp``, ``time_s`` (s), ``time_ms`` (ms),
-    ``time_us`` (us). Without one, the ``rate_hz`` argument (else ``[table] rate_hz``)
-    gives samples at that rate from t = 0 (sample i at ``round(i * 1e9 / rate_hz)`` ns);
+    ``time_unit``, else the header's unit, else s), else the first of these present (names
+    compared case-insensitively): ``t_ns`` (ns), ``time``, ``t``, ``timestamp``, ``time_s``
+    (s), ``time_ms`` (ms), ``time_us`` (us), in the header's unit if it has one. Without
+    one, the ``rate_hz`` argument (else ``[table] rate_hz``) gives samples at that rate
+    from t = 0 (sample i at ``round(i * 1e9 / rate_hz)`` ns);
     with one, a rate is not used. Times become int64 nanoseconds exactly: decimal text
     (CSV) is converted digit by digit, so ``1700000000.123456789`` s is
     1700000000123456789 ns (finer than 1 ns rounds half to even); binary floats (a Parquet
@@ -53,7 +79,10 @@ Errors
     Problems raise ``LogReadError``. A cell that is not a number, in a column that holds
     numbers, is reported as ``row R, column C`` with the value: R counts rows as a
     spreadsheet does, the header being row 1 and so the first data row row 2 (blank lines
-    are not counted); in a Parquet file, which has no header row, the first row is row 1.
+    are not counted; title and comment lines are); in a Parquet file, which has no header
+    row, the first row is row 1. Where a CSV's layout seems to be the trouble, the message
+    says which ``[table]`` key would help (``1 column found; the delimiter looks like ';'
+    — set [table] delimiter = ";"``; ``skip_rows``, ``decimal``, ``comment`` likewise).
     A CSV row with the wrong number of fields is reported the same way. With
     ``salvage=True`` every row before the first bad one is kept and the log returned, with
     what was dropped in ``Log.warnings``; for a Parquet file, the row groups before
@@ -91,10 +120,13 @@ so a failed write leaves neither a partial file nor a damaged old one.
 
 from __future__ import annotations
 
+import codecs
 import json
 import re
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from decimal import ROUND_HALF_EVEN, Context, InvalidOperation
+from decimal import ROUND_HALF_EVEN, Context, Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any
 
@@ -117,8 +149,23 @@ from ..log import (
     Stream,
 )
 from .errors import LogReadError
-from .mapping_spec import TIME_UNITS, MappingSpec, StreamRule
-from .table_layout import LAYOUT, LAYOUT_VERSION, METADATA_KEY, PARQUET_MAGIC
+from .mapping_spec import TIME_UNITS, MappingSpec, StreamRule, TableOptions
+from .table_layout import (
+    COMMENT_CHARS,
+    LAYOUT,
+    LAYOUT_VERSION,
+    METADATA_KEY,
+    PARQUET_MAGIC,
+    SNIFF_LINES,
+    TIME_UNIT_NAMES,
+    UNITS,
+    TextLayout,
+    binary_problem,
+    decode_text,
+    sniff,
+    split_unit,
+    toml_string,
+)
 from .tabular_write import write_csv, write_parquet
 
 __all__ = ["read_table", "write_csv", "write_parquet"]
@@ -180,24 +227,31 @@ def read_table(
         raise LogReadError(path, "", "file not found")
     if not p.is_file():
         raise LogReadError(path, "", "not a regular file")
-    with p.open("rb") as f:
-        head = f.read(len(PARQUET_MAGIC))
+    try:
+        with p.open("rb") as f:
+            head = f.read(len(PARQUET_MAGIC))
+    except OSError as exc:
+        raise LogReadError(path, "", f"cannot be opened: {exc.strerror or type(exc).__name__}") from None
     if not head:
         raise LogReadError(path, "", "file is empty")
 
     warnings: list[str] = []
-    malformed: _Bad | None = None
     if head == PARQUET_MAGIC:
         pf = _open_parquet(p, path)
         table = _read_row_groups(pf, path, salvage, warnings)
         stored = (pf.schema_arrow.metadata or {}).get(METADATA_KEY.encode())
         if stored is not None:
             return _log_from_long_table(table, stored, pf.metadata.num_rows, path, warnings)
-        first_row = 1
+        text = None
     else:
-        table, malformed = _read_csv(p, path)
-        first_row = 2  # the header is row 1
-    return _log_from_wide_table(table, malformed, path, mapping, rate_hz, salvage, warnings, first_row)
+        text = _read_csv(p, path, mapping.table if mapping else TableOptions())
+        table = text.table
+        if text.layout.title_sniffed:
+            s = "s" if text.layout.title > 1 else ""
+            warnings.append(
+                f"{text.layout.title} line{s} above the header skipped (a title; [table] skip_rows sets this)"
+            )
+    return _log_from_wide_table(table, text, path, mapping, rate_hz, salvage, warnings)
 
 
 @dataclass(frozen=True)
@@ -222,31 +276,121 @@ class _Group:
     frame: str = ""
     scale: float = 1.0
     offset_ns: int = 0
+    explicit: bool = False  # the mapping sets units or a scale: values are taken as they are
 
 
-def _read_csv(p: Path, path: str | Path) -> tuple[pa.Table, _Bad | None]:
-    """All columns as text, and the first row whose number of fields is wrong (left out of
-    the table, as are any later ones)."""
+@dataclass
+class _Text:
+    """A CSV file as read: its table (all columns text), its layout, its first lines (for
+    hints) and how its data rows are numbered."""
+
+    table: pa.Table
+    layout: TextLayout
+    lines: list[str]
+    header_row: int  # the header's row number: non-blank lines above it, plus one
+    malformed: _Bad | None = None
+    kept_rows: list[int] | None = None  # rows of the lines kept when comment lines are left out
+
+    def row(self, index: int) -> int:
+        """The row number of the data row at a 0-based index (the header being ``header_row``)."""
+        if self.kept_rows is not None and index + 1 < len(self.kept_rows):
+            return self.kept_rows[index + 1]
+        return self.header_row + 1 + index
+
+
+_LINE_END = re.compile(r"\r\n|\r|\n")
+
+
+def _lines_with_ends(text: str) -> list[str]:
+    return [line for line in re.split(r"(?<=\n)|(?<=\r)(?!\n)", text) if line]
+
+
+def _arrow_problem(exc: Exception) -> str:
+    """pyarrow's message, one line, without the row text it quotes."""
+    first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    first = re.sub(r"(got \d+)\s*:.*$", r"\1", first)
+    first = re.sub(r"^(CSV parse error: [^:]*):.*$", r"\1", first)
+    first = first.encode("ascii", "backslashreplace").decode("ascii")
+    return first if len(first) <= 120 else first[:117] + "..."
+
+
+def _read_csv(p: Path, path: str | Path, options: TableOptions) -> _Text:
+    """All columns as text (decimal commas made points), the layout found, and the first
+    row whose number of fields is wrong (left out of the table, as are any later ones).
+
+    The file is decoded here, not by pyarrow, so that a file that is not text is never
+    parsed and one that is not UTF-8 is an error that names the line."""
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise LogReadError(path, "", f"cannot be read: {exc.strerror or type(exc).__name__}") from None
+    problem = binary_problem(data[:1024])
+    if problem is not None:
+        raise LogReadError(path, "", problem)
+    text, place, problem = decode_text(data)
+    if problem is not None:
+        raise LogReadError(path, place or "", problem)
+    if not text.strip():
+        raise LogReadError(path, "", "no header row (the file holds no text)")
+
+    skip = options.skip_rows or 0
+    offset = _line_offset(text, skip)
+    head = text[: offset + (1 << 16)]
+    lines = _LINE_END.split(head)
+    if len(head) < len(text):
+        lines = lines[:-1]  # the last one may be cut
+    lines = lines[: skip + SNIFF_LINES]
+    layout = sniff(lines, options.delimiter, options.decimal, options.skip_rows, options.comment)
+    offset = _line_offset(text, layout.skip_lines)
+    if not text[offset:].strip():
+        raise LogReadError(
+            path, "[table] skip_rows", f"skips every line that holds text (skip_rows = {skip})"
+        )
+    header_row = sum(1 for line in _LINE_END.split(text[:offset]) if line.strip()) + 1
+    body = text[offset:]
+    kept_rows: list[int] | None = None
+    if layout.comment:
+        kept, kept_rows, row = [], [], header_row - 1
+        for line in _lines_with_ends(body):
+            if not line.strip():
+                continue
+            row += 1
+            if not line.lstrip().startswith(layout.comment):
+                kept.append(line)
+                kept_rows.append(row)
+        body = "".join(kept)
+        if not body.strip():
+            raise LogReadError(
+                path, "", f"no header row (every line is blank or a {layout.comment!r} comment)"
+            )
+    plain_utf8 = not data.startswith((codecs.BOM_UTF8, codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE))
+    source = data if offset == 0 and not layout.comment and plain_utf8 else body.encode("utf-8")
+
+    invalid: list[tuple[int, int, int, str]] = []  # (row number, fields, expected, first character)
+
+    def note(row: Any) -> str:
+        # never raise here: pyarrow would print "Exception ignored" and go on
+        try:
+            first = str(row.text).lstrip()[:1]
+            invalid.append((int(row.number), int(row.actual_columns), int(row.expected_columns), first))
+        except Exception:  # noqa: BLE001
+            invalid.append((-1, 0, 0, ""))
+        return "skip"
+
     try:
         # the header first, so that every column can be read as text: numbers are then parsed
         # by us, which lets a bad cell be found and times be converted from their digits
-        skip_all = pacsv.ParseOptions(invalid_row_handler=lambda row: "skip")
-        with pacsv.open_csv(p, parse_options=skip_all) as reader:
+        parse_header = pacsv.ParseOptions(delimiter=layout.delimiter, invalid_row_handler=lambda row: "skip")
+        with pacsv.open_csv(pa.py_buffer(source), parse_options=parse_header) as reader:
             names = reader.schema.names
         convert = pacsv.ConvertOptions(column_types={n: pa.string() for n in names}, strings_can_be_null=True)
-        invalid: list[Any] = []
-
-        def note(row: Any) -> str:
-            invalid.append(row)
-            return "skip"
-
-        parse = pacsv.ParseOptions(invalid_row_handler=note)
-        table = pacsv.read_csv(p, parse_options=parse, convert_options=convert)
+        parse = pacsv.ParseOptions(delimiter=layout.delimiter, invalid_row_handler=note)
+        table = pacsv.read_csv(pa.py_buffer(source), parse_options=parse, convert_options=convert)
         if invalid:
             # pyarrow only numbers the rows it rejects when it reads on one thread
             invalid.clear()
             table = pacsv.read_csv(
-                p,
+                pa.py_buffer(source),
                 read_options=pacsv.ReadOptions(use_threads=False),
                 parse_options=parse,
                 convert_options=convert,
@@ -254,13 +398,32 @@ def _read_csv(p: Path, path: str | Path) -> tuple[pa.Table, _Bad | None]:
     except pa.ArrowInvalid as exc:
         if "Empty CSV file" in str(exc):
             raise LogReadError(path, "", "no header row (the file holds no text)") from None
-        raise LogReadError(path, "", f"cannot be read as CSV: {exc}") from None
-    if not invalid:
-        return table, None
-    first = invalid[0]
-    problem = f"{first.actual_columns} fields where the header has {first.expected_columns}"
-    # rows are numbered from the header, row 1; the rows before this one are all in the table
-    return table, _Bad(first.number - 2, None, problem, skipped=len(invalid))
+        raise LogReadError(path, "", f"cannot be read as CSV: {_arrow_problem(exc)}") from None
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise LogReadError(path, "", f"cannot be read as CSV: {_arrow_problem(exc)}") from None
+    if layout.decimal == ",":
+        table = pa.Table.from_arrays(
+            [pc.replace_substring(col, ",", ".") for col in table.columns], names=table.column_names
+        )
+    out = _Text(table, layout, lines, header_row, kept_rows=kept_rows)
+    if invalid:
+        number, actual, expected, first = invalid[0]
+        problem = f"{actual} fields where the header has {expected}"
+        if first in COMMENT_CHARS and not layout.comment:
+            problem += f"; a comment line? set [table] comment = {toml_string(first)}"
+        # pyarrow numbers rows from the header, row 1; the rows before this one are all in the table
+        out.malformed = _Bad(max(number - 2, 0), None, problem, skipped=len(invalid))
+    return out
+
+
+def _line_offset(text: str, n: int) -> int:
+    """Where physical line ``n`` (0-based) of ``text`` starts; the end when it has fewer."""
+    if n <= 0:
+        return 0
+    for i, m in enumerate(_LINE_END.finditer(text), 1):
+        if i == n:
+            return m.end()
+    return len(text)
 
 
 def _open_parquet(p: Path, path: str | Path) -> pq.ParquetFile:
@@ -327,23 +490,27 @@ def _log_from_long_table(
         metadata = dict(info["metadata"])
         events = [Event.from_json(e) for e in info["events"]]
         segments = [Segment.from_json(g) for g in info["segments"]]
-    except (KeyError, TypeError, ValueError) as exc:
-        raise LogReadError(path, f"key-value metadata {METADATA_KEY!r}", f"not readable: {exc}") from None
+    except (AttributeError, IndexError, KeyError, TypeError, ValueError, pa.ArrowException) as exc:
+        # JSON of the wrong shape (a list for an object, a number for a list) lands here too
+        what = f"no key {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise LogReadError(path, f"key-value metadata {METADATA_KEY!r}", f"not readable: {what}") from None
     return Log.from_streams(streams, events, segments, metadata, warnings)
 
 
 def _log_from_wide_table(
     table: pa.Table,
-    malformed: _Bad | None,
+    text: _Text | None,
     path: str | Path,
     mapping: MappingSpec | None,
     rate_hz: float | None,
     salvage: bool,
     warnings: list[str],
-    first_row: int,
 ) -> Log:
-    # "time, Fx, Fy" as spreadsheets write it: the names are what is between the spaces
-    table = table.rename_columns([n.strip() for n in table.column_names])
+    malformed = text.malformed if text is not None else None
+    row_of: Callable[[int], int] = text.row if text is not None else (lambda i: i + 1)
+    # "time, Fx, Fy" as spreadsheets write it: the names are what is between the spaces;
+    # "Fx (N)" as lab software writes it: the name is matched without its unit
+    table, units_of = _strip_units(table, warnings)
     names = [n for n in table.column_names if not n.startswith("__index_level_")]  # pandas' index
     seen: set[str] = set()
     for n in names:
@@ -354,25 +521,25 @@ def _log_from_wide_table(
         warnings.append(f"column {names.index(n) + 1} has no name; skipped")
     free = [n for n in names if n.strip()]  # columns not yet given to a stream
 
-    time_name, factor = _find_time_column(free, mapping, path)
+    time_name, factor = _find_time_column(free, mapping, path, units_of, text)
     if time_name is not None:
         free.remove(time_name)
         t_ns, t_bad = _to_ns(table.column(time_name), factor)
     else:
         rate = rate_hz if rate_hz is not None else (mapping.table.rate_hz if mapping else None)
         if rate is None:
-            raise LogReadError(
-                path,
-                "header",
-                f"no time column ({', '.join(TIME_COLUMNS)}) and no rate given (rate_hz or [table] rate_hz)",
+            hint = _layout_hint(names, text)
+            problem = (
+                f"no time column ({', '.join(TIME_COLUMNS)}) and no rate given (rate_hz or [table] rate_hz)"
             )
+            raise LogReadError(path, "header", f"no time column: {hint}" if hint else problem)
         if not rate > 0:
             raise LogReadError(path, "", f"rate must be positive, not {rate!r}")
         t_ns = np.rint(np.arange(table.num_rows, dtype=np.float64) * 1e9 / rate).astype(np.int64)
         t_bad = None
 
     global_offset = mapping.offset_ns(None) if mapping else 0
-    groups = _mapped_groups(free, names, mapping, path)
+    groups = _mapped_groups(free, names, mapping, path, text)
     for g in _colon_groups(free) + _convention_groups(free):
         g.offset_ns = global_offset
         groups.append(g)
@@ -385,25 +552,34 @@ def _log_from_wide_table(
         bads.append((malformed.row, -1, "", malformed))
     if t_bad is not None:
         bads.append((t_bad.row, names.index(time_name), str(time_name), t_bad))
-    for name in [s for g in groups for s in g.sources]:
-        values[name], bad = _to_float(table.column(name))
-        if bad is not None:
-            bads.append((bad.row, names.index(name), name, bad))
+    layout = text.layout if text is not None else None
+    for g in groups:
+        for name in g.sources:
+            unit = None if g.explicit else UNITS.get(units_of.get(name, ""))
+            values[name], bad = _to_float(table.column(name), unit.exp10 if unit else 0)
+            if unit is not None and unit.factor != 1.0:
+                values[name] = values[name] * unit.factor
+            if bad is not None:
+                bads.append((bad.row, names.index(name), name, _with_hint(bad, layout)))
     for name in list(free):
-        v, bad = _to_float(table.column(name))
+        unit = UNITS.get(units_of.get(name, ""))
+        v, bad = _to_float(table.column(name), unit.exp10 if unit else 0)
         if bad is not None and bad.row == _first_filled(table.column(name)):
-            row = bad.row + first_row
-            warnings.append(f"column {name!r} holds text ({bad.value!r} in row {row}); skipped")
+            hint = _cell_hint(bad.value, layout)
+            shown = f"{_show(bad.value)} in row {row_of(bad.row)}{'; ' + hint if hint else ''}"
+            warnings.append(f"column {name!r} holds text ({shown}); skipped")
             continue
+        if unit is not None and unit.factor != 1.0:
+            v = v * unit.factor
         values[name] = v
         if bad is not None:
-            bads.append((bad.row, names.index(name), name, bad))
+            bads.append((bad.row, names.index(name), name, _with_hint(bad, layout)))
         groups.append(_Group(name, [name], (name,), offset_ns=global_offset))
 
     n_rows = table.num_rows
     if bads:
         row, _, column, bad = min(bads, key=lambda b: (b[0], b[1]))
-        place = f"row {row + first_row}, column {column}" if column else f"row {row + first_row}"
+        place = f"row {row_of(row)}, column {column}" if column else f"row {row_of(row)}"
         if not salvage:
             raise LogReadError(path, place, bad.problem)
         dropped = n_rows - row + (malformed.skipped if malformed else 0)
@@ -425,6 +601,10 @@ def _log_from_wide_table(
         if g.offset_ns:
             t = t + np.int64(g.offset_ns)
         units = g.units or _CANONICAL_UNITS.get(g.columns, ())
+        header_units = [UNITS[u].si if u in UNITS else "" for u in (units_of.get(s, "") for s in g.sources)]
+        if not g.explicit and any(header_units):
+            base = units if len(units) == len(g.sources) else ("",) * len(g.sources)
+            units = tuple(h or b for h, b in zip(header_units, base, strict=True))
         streams[g.name] = Stream(g.name, t, v, g.columns, units, g.frame)
 
     metadata: dict[str, Any] = {"source": str(path)}
@@ -434,32 +614,118 @@ def _log_from_wide_table(
 
 
 def _match(names: list[str], wanted: str) -> str | None:
-    """``wanted`` among ``names``: exactly, else case-insensitively when that is unambiguous."""
-    if wanted in names:
-        return wanted
-    hits = [n for n in names if n.lower() == wanted.lower()]
-    return hits[0] if len(hits) == 1 else None
+    """``wanted`` among ``names``: exactly, else case-insensitively when that is unambiguous;
+    then the same without its unit suffix (``"Fx (N)"`` finds ``Fx``)."""
+    for w in dict.fromkeys((wanted, split_unit(wanted)[0])):
+        if w in names:
+            return w
+        hits = [n for n in names if n.lower() == w.lower()]
+        if len(hits) == 1:
+            return hits[0]
+    return None
+
+
+def _strip_units(table: pa.Table, warnings: list[str]) -> tuple[pa.Table, dict[str, str]]:
+    """Names stripped of spaces and of a unit suffix (``Fx (N)`` -> ``Fx``, unless that makes
+    two names the same), and each stripped column's unit."""
+    raw = [n.strip() for n in table.column_names]
+    split = [split_unit(n) for n in raw]
+    count = Counter(base for base, _ in split)
+    names, units = [], {}
+    for n, (base, unit) in zip(raw, split, strict=True):
+        if unit is None or count[base] > 1 or (base != n and base in raw):
+            names.append(n)
+            continue
+        names.append(base)
+        units[base] = unit
+        if unit not in UNITS and unit not in TIME_UNIT_NAMES:
+            warnings.append(
+                f"column {n!r}: unit {unit!r} is not one we know; values kept as they are, no unit"
+            )
+    return table.rename_columns(names), units
+
+
+def _show(value: Any) -> str:
+    """A cell for a message: its repr, cut short."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _cell_hint(value: Any, layout: TextLayout | None) -> str:
+    """Which ``[table]`` key would let this cell be read."""
+    if layout is None or not isinstance(value, str):
+        return ""
+    cell = value.strip()
+    if (
+        layout.decimal == "."
+        and layout.delimiter != ","
+        and re.fullmatch(r"[+-]?\d*,\d+([eE][+-]?\d+)?", cell)
+    ):
+        return 'decimal commas? set [table] decimal = ","'
+    if not layout.comment and cell[:1] in COMMENT_CHARS:
+        return f"a comment line? set [table] comment = {toml_string(cell[0])}"
+    return ""
+
+
+def _with_hint(bad: _Bad, layout: TextLayout | None) -> _Bad:
+    hint = _cell_hint(bad.value, layout)
+    if bad.problem.startswith("not a number") and bad.value is not None:
+        bad = _Bad(bad.row, bad.value, f"not a number: {_show(bad.value)}", bad.skipped)
+    return _Bad(bad.row, bad.value, f"{bad.problem}; {hint}", bad.skipped) if hint else bad
+
+
+def _layout_hint(names: list[str], text: _Text | None) -> str:
+    """When a CSV's columns are not what was expected: which ``[table]`` key would help."""
+    if text is None:
+        return ""
+    layout = text.layout
+    free = sniff(text.lines, None, None, None, layout.comment)
+    header = text.lines[free.skip_lines] if free.skip_lines < len(text.lines) else ""
+    found = len(names)
+    s = "" if found == 1 else "s"
+    if free.delimiter != layout.delimiter and len(_fields_of(header, free.delimiter)) > 1:
+        return (
+            f"{found} column{s} found; the delimiter looks like {free.delimiter!r} — "
+            f"set [table] delimiter = {toml_string(free.delimiter)}"
+        )
+    # a header further down: a line whose cells name a time column
+    for i in range(layout.skip_lines + 1, min(len(text.lines), layout.skip_lines + 20)):
+        cells = [split_unit(c)[0].lower() for c in _fields_of(text.lines[i], layout.delimiter)]
+        if any(c in TIME_COLUMNS for c in cells):
+            return f"line {i + 1} looks like the header — set [table] skip_rows = {i}"
+    return ""
+
+
+def _fields_of(line: str, delimiter: str) -> list[str]:
+    return [c for c in line.split(delimiter)] if line else []
 
 
 def _find_time_column(
-    free: list[str], mapping: MappingSpec | None, path: str | Path
+    free: list[str],
+    mapping: MappingSpec | None,
+    path: str | Path,
+    units_of: dict[str, str],
+    text: _Text | None,
 ) -> tuple[str | None, int]:
+    """The time column and its ns per unit: the mapping's ``time_unit``, else the header's
+    unit (``Time (ms)``), else the unit of the conventional name."""
     if mapping is not None and mapping.table.time_column:
         name = _match(free, mapping.table.time_column)
         if name is None:
-            raise LogReadError(
-                path, "header", f"no time column {mapping.table.time_column!r} (named by {mapping.source})"
-            )
-        return name, TIME_UNITS[mapping.table.time_unit]
+            hint = _layout_hint(free, text)
+            problem = f"no time column {mapping.table.time_column!r} (named by {mapping.source})"
+            raise LogReadError(path, "header", f"{problem}: {hint}" if hint else problem)
+        unit = mapping.table.time_unit or TIME_UNIT_NAMES.get(units_of.get(name, ""), "s")
+        return name, TIME_UNITS[unit]
     for conventional, unit in TIME_COLUMNS.items():
         name = _match(free, conventional)
         if name is not None:
-            return name, TIME_UNITS[unit]
+            return name, TIME_UNITS[TIME_UNIT_NAMES.get(units_of.get(name, ""), unit)]
     return None, 1
 
 
 def _mapped_groups(
-    free: list[str], names: list[str], mapping: MappingSpec | None, path: str | Path
+    free: list[str], names: list[str], mapping: MappingSpec | None, path: str | Path, text: _Text | None
 ) -> list[_Group]:
     groups: list[_Group] = []
     if mapping is None:
@@ -474,7 +740,8 @@ def _mapped_groups(
             if found is None:
                 taken = " (the time column or another entry has it)" if _match(names, c) else ""
                 problem = f"{where} of {mapping.source}: no free column {c!r}{taken}"
-                raise LogReadError(path, "header", problem)
+                hint = "" if taken else _layout_hint(names, text)
+                raise LogReadError(path, "header", f"{problem}; {hint}" if hint else problem)
             free.remove(found)
             sources.append(found)
         if rule.units and len(rule.units) != len(rule.columns):
@@ -491,6 +758,7 @@ def _mapped_groups(
                 rule.frame or "",
                 rule.scale,
                 mapping.offset_ns(rule),
+                explicit=bool(rule.units) or rule.scale != 1.0,
             )
         )
     return groups
@@ -553,14 +821,21 @@ def _first_filled(col: pa.ChunkedArray) -> int:
     return -1
 
 
-def _to_float(col: pa.ChunkedArray) -> tuple[np.ndarray, _Bad | None]:
-    """The column as float64 (empty -> NaN) and its first cell that is not a number."""
+def _to_float(col: pa.ChunkedArray, exp10: int = 0) -> tuple[np.ndarray, _Bad | None]:
+    """The column as float64 (empty -> NaN) and its first cell that is not a number.
+
+    ``exp10`` scales by a power of ten (a unit like mm to m): on decimal text the exponent
+    is shifted before the text is converted, so ``12.5`` mm is the double nearest 0.0125."""
     if pa.types.is_dictionary(col.type):
         col = col.cast(col.type.value_type)
     typ = col.type
     if pa.types.is_string(typ) or pa.types.is_large_string(typ):
         try:
-            return pc.cast(col, pa.float64()).to_numpy(), None
+            if not exp10:
+                return pc.cast(col, pa.float64()).to_numpy(), None
+            if not pc.any(pc.match_substring_regex(col, "[eE]")).as_py():
+                shifted = pc.binary_join_element_wise(col, f"e{exp10}", "", null_handling="emit_null")
+                return pc.cast(shifted, pa.float64()).to_numpy(), None
         except pa.ArrowInvalid:
             pass  # some cell is not a number as pyarrow reads them: find it, cell by cell
         out = np.full(len(col), np.nan)
@@ -568,13 +843,18 @@ def _to_float(col: pa.ChunkedArray) -> tuple[np.ndarray, _Bad | None]:
             if cell is None or cell.strip() in _MISSING:
                 continue
             try:
-                out[i] = float(cell)
-            except ValueError:
-                return out, _Bad(i, cell, f"not a number: {cell!r}")
+                out[i] = float(Decimal(cell.strip()).scaleb(exp10)) if exp10 else float(cell)
+            except (ValueError, ArithmeticError):
+                return out, _Bad(i, cell, f"not a number: {_show(cell)}")
         return out, None
     numeric = (pa.types.is_integer, pa.types.is_floating, pa.types.is_boolean, pa.types.is_null)
     if any(is_kind(typ) for is_kind in numeric):
-        return pc.cast(col, pa.float64()).to_numpy(), None
+        v = pc.cast(col, pa.float64()).to_numpy()
+        if exp10 > 0:
+            v = v * 10.0**exp10
+        elif exp10 < 0:
+            v = v / 10.0**-exp10  # one rounding: the double nearest the exact quotient
+        return v, None
     return np.full(len(col), np.nan), _Bad(0, None, f"holds {typ}, not numbers")
 
 
