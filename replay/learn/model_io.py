@@ -127,8 +127,9 @@ def save_model(
         "classes": list(PATTERNS),
         "meta": plain_meta(meta),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(_canonical_zip(sio.dumps(bundle)))
+    from ..atomic import write_atomic
+
+    write_atomic(path, _canonical_zip(sio.dumps(bundle)))  # the old file or the whole new one
     return path
 
 

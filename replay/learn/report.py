@@ -145,6 +145,7 @@ def _notes(summary: dict[str, Any]) -> list[str]:
 
 def write_report(result: dict[str, Any], out: str | Path) -> list[Path]:
     """Write the report folder (see the module text); returns the files written, sorted."""
+    from ..atomic import atomic_path, write_atomic, write_text_atomic
     from .model_io import save_model
 
     out = Path(out)
@@ -154,11 +155,10 @@ def write_report(result: dict[str, Any], out: str | Path) -> list[Path]:
 
     def put(name: str, data: str | bytes) -> None:
         p = out / name
-        p.parent.mkdir(parents=True, exist_ok=True)
         if isinstance(data, str):
-            p.write_text(data)
+            write_text_atomic(p, data)
         else:
-            p.write_bytes(data)
+            write_atomic(p, data)
         written.append(p)
 
     t43 = table43(summary)
@@ -279,7 +279,9 @@ def write_report(result: dict[str, Any], out: str | Path) -> list[Path]:
         written.append(path)
         md.append(f"- `models/{fam}.skops`: {info['name']}, {info['best_label']}")
         if fam == "rules":
-            written.append(est.save_json(out / "models" / "rules.json"))
+            with atomic_path(out / "models" / "rules.json") as tmp:
+                est.save_json(tmp)
+            written.append(out / "models" / "rules.json")
     md.append("")
     put("summary.json", json.dumps(summary, indent=2, sort_keys=True, allow_nan=False) + "\n")
     put("report.md", "\n".join(md))

@@ -104,14 +104,19 @@ def metrics_frame(rows: Sequence[dict]) -> pd.DataFrame:
 
 
 def write_metrics(rows: Sequence[dict], out_dir: str | Path) -> tuple[Path, Path]:
-    """``metrics.parquet`` and ``metrics.csv`` in ``out_dir``, written deterministically."""
+    """``metrics.parquet`` and ``metrics.csv`` in ``out_dir``, written deterministically and
+    atomically (each the old file or the whole new one, never half)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
+
+    from ..atomic import atomic_path
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     df = metrics_frame(rows)
     table = pa.Table.from_pandas(df, preserve_index=False).replace_schema_metadata(None)
-    pq.write_table(table, out / "metrics.parquet")
-    df.to_csv(out / "metrics.csv", index=False)
+    with atomic_path(out / "metrics.parquet") as tmp:
+        pq.write_table(table, tmp)
+    with atomic_path(out / "metrics.csv") as tmp:
+        df.to_csv(tmp, index=False)
     return out / "metrics.parquet", out / "metrics.csv"

@@ -17,6 +17,7 @@ from typing import Any
 
 import pandas as pd
 
+from ..atomic import atomic_path, write_atomic, write_text_atomic
 from ..metrics import evaluate, metrics, write_metrics
 from ..run import Run, sha256_file
 
@@ -179,7 +180,7 @@ def run_comparison(
             **((design or {}).get("provenance", {})),
         },
     }
-    (out / "design.json").write_text(json.dumps(full, indent=2, sort_keys=True, default=str) + "\n")
+    write_text_atomic(out / "design.json", json.dumps(full, indent=2, sort_keys=True, default=str) + "\n")
     return build_report(out)
 
 
@@ -229,8 +230,8 @@ def _recordings(out: Path, results: list) -> list[str]:
         if res.job.log == first and res.job.seed == 0:
             run = load_run(res.out_dir, first)
             rrd = out / "rrd" / f"{Path(first).stem}-{run.config.pipeline}.rrd"
-            rrd.parent.mkdir(parents=True, exist_ok=True)
-            run_to_rrd(run, rrd)
+            with atomic_path(rrd) as tmp:  # the recording is complete (closed) when it returns
+                run_to_rrd(run, tmp)
             paths.append(str(rrd.relative_to(out)))
     return sorted(paths)
 
@@ -271,7 +272,7 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
     info = {**design.get("metric_info", {}), **{m.name: _info(m) for m in metrics().values()}}
     analysis = str(design.get("analysis", "auto"))
     summary = summarise(df, info, analysis) if len(df) else {"unit": "log_id", "pipelines": [], "metrics": {}}
-    (d / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True, default=float) + "\n")
+    write_text_atomic(d / "summary.json", json.dumps(summary, indent=2, sort_keys=True, default=float) + "\n")
     figures: dict[str, bytes] = {}
     if len(df):
         agg, unit = per_unit(df)
@@ -331,7 +332,7 @@ def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
             out.append(["", f"## {extra['title']}", "", *body])
     if design.get("findings"):
         checked = findings.check_all(design["findings"], summary)
-        (d / "findings.json").write_text(json.dumps(checked, indent=2, sort_keys=True) + "\n")
+        write_text_atomic(d / "findings.json", json.dumps(checked, indent=2, sort_keys=True) + "\n")
         out.append(findings.markdown(checked))
     return out
 
@@ -345,7 +346,8 @@ def _questionnaire(d: Path) -> list[str] | None:
     answers = load_answers(d / "questionnaire.csv")
     custom = load_scales(d / "scales.toml") if (d / "scales.toml").is_file() else []
     result = summarise_answers(answers, list(BUILT_IN.values()) + custom)
-    (d / "questionnaire_summary.json").write_text(json.dumps(result, indent=2, sort_keys=True, default=float))
+    text = json.dumps(result, indent=2, sort_keys=True, default=float)
+    write_text_atomic(d / "questionnaire_summary.json", text)
     return markdown(result)
 
 
@@ -357,9 +359,9 @@ def attach_questionnaire(out: Path, answers: Path, scales: Path | None = None) -
     if scales is not None:
         load_scales(scales)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "questionnaire.csv").write_bytes(Path(answers).read_bytes())
+    write_atomic(out / "questionnaire.csv", Path(answers).read_bytes())
     if scales is not None:
-        (out / "scales.toml").write_bytes(Path(scales).read_bytes())
+        write_atomic(out / "scales.toml", Path(scales).read_bytes())
 
 
 def _references(design: dict, summary: dict) -> list[dict]:

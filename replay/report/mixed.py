@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..atomic import write_text_atomic
+
 
 def long_table(df: pd.DataFrame, spec: dict) -> pd.DataFrame:
     """One row per (participant, trial, condition, level) from the long metrics table."""
@@ -58,9 +60,10 @@ def mixed_model_section(d: Path, spec: dict) -> list[str]:
     if res is None or isinstance(res, str):
         lines.append(f"Not fitted: {res or 'too few participants or no variation'}.")
         return lines
-    (Path(d) / "mixed_model.json").write_text(
+    write_text_atomic(
+        Path(d) / "mixed_model.json",
         json.dumps([vars(f) | {"stars": f.stars} for f in res.fixed], indent=2, sort_keys=True, default=float)
-        + "\n"
+        + "\n",
     )
     lines += [
         f"`{res.formula}`, random `{res.re_formula}` per participant (REML; "

@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..atomic import write_atomic, write_text_atomic
+
 PNG_META = {"Software": None}  # no version string or date in the files
 
 
@@ -200,7 +202,7 @@ def write_documents(
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     for name, data in figures.items():
-        (fig_dir / name).write_bytes(data)
+        write_atomic(fig_dir / name, data)
     families = sorted({i.get("family", "") for i in summary["metrics"].values()})
     md = ["# Comparison report", "", "## Design", ""]
     htm = [
@@ -306,6 +308,6 @@ def write_documents(
             + "</ul>"
         )
     htm.append("</body></html>")
-    (out / "report.md").write_text("\n".join(md) + "\n")
-    (out / "report.html").write_text("\n".join(htm) + "\n")
+    write_text_atomic(out / "report.md", "\n".join(md) + "\n")
+    write_text_atomic(out / "report.html", "\n".join(htm) + "\n")
     return out / "report.md", out / "report.html"

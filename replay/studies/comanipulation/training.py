@@ -20,12 +20,14 @@ def train_comanipulation(
     (Tr-S1…Tr-S16 in turn), their 0.16 s feature windows labelled by the ground truth, then the
     Random Forest and the rules (the quick grid: one configuration each, three cross-validations;
     ``replay train --grid full`` runs the study's whole grid on the same table)."""
+    from replay.atomic import atomic_path
     from replay.learn.train import table_from_logs, train_models
     from replay.study_run import write_trials
 
     paths = write_trials("comanipulation", participants, trials, out / "logs", "training")
     table = table_from_logs(paths)
-    table.to_parquet(out / "features.parquet", index=False)
+    with atomic_path(out / "features.parquet") as tmp:
+        table.to_parquet(tmp, index=False)
     say = (lambda msg: print(msg, flush=True)) if progress else None
     result = train_models(table, models=("rf", "rules"), grid="quick", out=out, progress=say)
     params = {

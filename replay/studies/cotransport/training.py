@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from replay.atomic import write_text_atomic
 from replay.log import Log
 
 SEED = 0
@@ -313,8 +314,9 @@ def train_cotransport(
         "training": training,
     }
     out.mkdir(parents=True, exist_ok=True)
-    (out / "openloop.json").write_text(json.dumps(result, indent=2, sort_keys=True, default=float) + "\n")
-    (out / "openloop.md").write_text(markdown(result))
+    text = json.dumps(result, indent=2, sort_keys=True, default=float) + "\n"
+    write_text_atomic(out / "openloop.json", text)
+    write_text_atomic(out / "openloop.md", markdown(result))
     params = {name: {"model": path} for name, path in models.items()}
     design = {
         "training": training,
