@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from ..atomic import write_text_atomic
 from .common import Commands
 
 commands = Commands()
@@ -50,7 +51,7 @@ def bench(
     )
     text = json.dumps(result, indent=2, sort_keys=True)
     if out:
-        out.write_text(text + "\n")
+        write_text_atomic(out, text + "\n")
     if json_out:
         print(text)
     else:

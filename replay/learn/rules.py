@@ -275,8 +275,10 @@ class RuleClassifier(ClassifierMixin, BaseEstimator):
         return clf
 
     def save_json(self, path: str | Path) -> Path:
+        from ..atomic import write_text_atomic
+
         path = Path(path)
-        path.write_text(json.dumps(self.to_json(), indent=2, sort_keys=True) + "\n")
+        write_text_atomic(path, json.dumps(self.to_json(), indent=2, sort_keys=True) + "\n")
         return path
 
     @staticmethod

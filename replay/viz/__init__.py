@@ -46,6 +46,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from ..atomic import atomic_path
 from ..log import POSE_COLUMNS, POSE_UNITS, WRENCH_COLUMNS, Event, Log, Segment, Stream
 from ..plugins import Registry, instance_of
 from ..run import Run
@@ -256,6 +257,19 @@ def log_to_rrd(
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:  # written whole, then renamed: a killed writer leaves the old file
+        _write_rrd(log, tmp, run, recording_id, robot, extra)
+    return path
+
+
+def _write_rrd(
+    log: Log,
+    path: Path,
+    run: Run | None,
+    recording_id: str | None,
+    robot: str | None,
+    extra: Callable[[rr.RecordingStream], None] | None,
+) -> None:
     log_id = str(log.metadata.get("log_id") or "log")
     if recording_id is None:
         recording_id = log_id if run is None else f"{log_id}-{run.config.pipeline}-{run.config.seed}"
@@ -297,7 +311,6 @@ def log_to_rrd(
         hook.send(rec, log, run)
     rec.flush()
     rec.disconnect()  # closes the file
-    return path
 
 
 def run_to_rrd(run: Run, path: str | Path, robot: str | None = None) -> Path:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from replay.atomic import write_text_atomic
 from replay.engine import run_closed_loop, run_open_loop
 from replay.pipelines import make_pipeline
 from replay.readers import open_log
@@ -99,9 +100,9 @@ def run_demo(out: Path, seed: int = 0) -> Iterator[str]:
             rows.append(outcome(run))
         yield f"closed loop participant {participant}: {', '.join(PIPELINES)}"
     table = pd.DataFrame(rows)
-    table.to_csv(out / "results.csv", index=False)
+    write_text_atomic(out / "results.csv", table.to_csv(index=False))
     rrds = _recordings(out, first[1] if first else [])
-    (out / "report.md").write_text(_report(table, rrds))
+    write_text_atomic(out / "report.md", _report(table, rrds))
     yield f"results: {out / 'results.csv'} ({len(table)} runs); report: {out / 'report.md'}"
     for r in rrds:
         yield f"recording: {r}"
