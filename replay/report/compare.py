@@ -17,7 +17,7 @@ from typing import Any
 
 import pandas as pd
 
-from ..atomic import atomic_path, write_atomic, write_text_atomic
+from ..atomic import write_atomic, write_text_atomic
 from ..metrics import evaluate, metrics, write_metrics
 from ..run import Run, sha256_file
 
@@ -176,12 +176,19 @@ def run_comparison(
         "provenance": {
             "package": f"hrc-replay {__version__}",
             "inputs": {p.name: sha256_file(p) for p in logs},
+            "input_sizes": {p.name: _size(p) for p in logs},
             "command": " ".join(["replay", *sys.argv[1:]]) if Path(sys.argv[0]).name == "replay" else "",
             **((design or {}).get("provenance", {})),
         },
     }
     write_text_atomic(out / "design.json", json.dumps(full, indent=2, sort_keys=True, default=str) + "\n")
     return build_report(out)
+
+
+def _size(path: Path) -> int:
+    """A log's size in bytes (a ROS2 bag directory: its files together)."""
+    p = Path(path)
+    return sum(f.stat().st_size for f in p.rglob("*") if f.is_file()) if p.is_dir() else p.stat().st_size
 
 
 def _as_given(spec: str) -> str:
@@ -230,8 +237,7 @@ def _recordings(out: Path, results: list) -> list[str]:
         if res.job.log == first and res.job.seed == 0:
             run = load_run(res.out_dir, first)
             rrd = out / "rrd" / f"{Path(first).stem}-{run.config.pipeline}.rrd"
-            with atomic_path(rrd) as tmp:  # the recording is complete (closed) when it returns
-                run_to_rrd(run, tmp)
+            run_to_rrd(run, rrd)  # written atomically (log_to_rrd)
             paths.append(str(rrd.relative_to(out)))
     return sorted(paths)
 
@@ -260,6 +266,7 @@ def _closed_rate(logs: Sequence[Path], scenario: str = "") -> float:
 
 def build_report(out: str | Path) -> tuple[Path, Path]:
     """Rebuild ``report.md`` / ``report.html`` (and ``summary.json``) from stored results only."""
+    from .contrasts import contrasts, recorded_only
     from .render import bar_figure, distribution_figure, paired_figure, write_documents
     from .summary import per_unit, summarise
 
@@ -272,13 +279,18 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
     info = {**design.get("metric_info", {}), **{m.name: _info(m) for m in metrics().values()}}
     analysis = str(design.get("analysis", "auto"))
     summary = summarise(df, info, analysis) if len(df) else {"unit": "log_id", "pipelines": [], "metrics": {}}
+    # what no pipeline can change (open loop: metrics of the recorded human) is said once
+    recorded = recorded_only(df) if len(df) and design.get("mode", "open") == "open" else []
+    order = [p for p in design.get("pipelines", []) if p in summary["pipelines"]] or summary["pipelines"]
+    summary["recorded_only"] = recorded
+    summary["contrasts"] = contrasts(df, info, order, skip=recorded) if len(df) else []
     write_text_atomic(d / "summary.json", json.dumps(summary, indent=2, sort_keys=True, default=float) + "\n")
     figures: dict[str, bytes] = {}
     if len(df):
         agg, unit = per_unit(df)
         for name, m in summary["metrics"].items():
             values = df.loc[df["metric"] == name, "value"].dropna().to_numpy()
-            if not values.size or (values == values[0]).all():
+            if name in recorded or not values.size or (values == values[0]).all():
                 # the same in every trial (a violation count of 0, say): the table says it all, and
                 # three figures of one flat line would cost a report a tenth of its time for nothing
                 continue

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..atomic import write_atomic, write_text_atomic
+from .contrasts import markdown as contrast_markdown
 
 PNG_META = {"Software": None}  # no version string or date in the files
 
@@ -186,6 +187,55 @@ def _md_to_html_table(lines: list[str]) -> str:
     )
 
 
+def recorded_section(summary: dict[str, Any], names: list[str]) -> list[str]:
+    """The metrics no pipeline can change: one table, no per-pipeline figures, and why."""
+    out = [
+        "",
+        "## Recorded, the same for every pipeline",
+        "",
+        "In open loop every pipeline replays the same recording, so metrics computed only from recorded "
+        "streams (the person's hand, the recorded robot) have the same value for every pipeline in every "
+        "trial; they describe the logs, not the pipelines, and are shown once.",
+        "",
+        "| metric | unit | n | mean | SEM | 95 % CI | definition |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in names:
+        info = summary["metrics"].get(name)
+        if info is None:
+            continue
+        c = info["cells"][0]
+        out.append(
+            f"| {name} | {info.get('unit', '')} | {c['n']} | {_fmt(c['mean'])} | {_fmt(c['sem'])} "
+            f"| [{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}] | {info.get('definition', '')} |"
+        )
+    return out
+
+
+def provenance_section(design: dict[str, Any]) -> list[str]:
+    """Provenance as tables a reader can read: the input files (sha256, size), the package, each
+    plugin's source hash and distribution, the command line and the seeds."""
+    prov = dict(design.get("provenance", {}))
+    out = ["", "## Provenance", ""]
+    facts = [("package", prov.pop("package", "")), ("command", prov.pop("command", ""))]
+    facts.append(("seeds", ", ".join(str(s) for s in design.get("seeds", []))))
+    inputs = prov.pop("inputs", {})
+    sizes = prov.pop("input_sizes", {})
+    facts += [(k, str(v)) for k, v in sorted(prov.items())]
+    out += ["| | |", "|---|---|", *(f"| {k} | {v or '–'} |" for k, v in facts)]
+    if inputs:
+        out += ["", "| input | sha256 | bytes |", "|---|---|---|"]
+        out += [f"| {name} | {sha} | {sizes.get(name, '–')} |" for name, sha in sorted(inputs.items())]
+    plugins = design.get("plugins", [])
+    if plugins:
+        out += ["", "| plugin | source sha256 | distribution |", "|---|---|---|"]
+        for rec in plugins:
+            dist = rec.get("distribution") or {}
+            where = f"{dist.get('name', '')} {dist.get('version', '')}".strip() or "–"
+            out.append(f"| {rec.get('spec', '')} | {rec.get('sha256', '–')} | {where} |")
+    return out
+
+
 def write_documents(
     out: Path,
     design: dict[str, Any],
@@ -203,13 +253,19 @@ def write_documents(
     fig_dir.mkdir(parents=True, exist_ok=True)
     for name, data in figures.items():
         write_atomic(fig_dir / name, data)
-    families = sorted({i.get("family", "") for i in summary["metrics"].values()})
-    md = ["# Comparison report", "", "## Design", ""]
+    recorded = set(summary.get("recorded_only", []))
+    shown = {k: v for k, v in summary["metrics"].items() if k not in recorded}
+    per_pipeline = {**summary, "metrics": shown}  # the detail sections: what the pipelines change
+    families = sorted({i.get("family", "") for i in shown.values()})
+    glance = contrast_markdown(summary.get("contrasts", []))
+    md = ["# Comparison report", "", *glance, *([""] if glance else []), "## Design", ""]
     htm = [
         "<!doctype html><html><head><meta charset='utf-8'><title>hrc-replay report</title>",
         "<style>body{font-family:sans-serif;max-width:70em;margin:2em auto}table{border-collapse:collapse}"
         "td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%}img{margin:4px}</style></head><body>",
-        "<h1>Comparison report</h1><h2>Design</h2><ul>",
+        "<h1>Comparison report</h1>",
+        *([_md_block_to_html(glance)] if glance else []),
+        "<h2>Design</h2><ul>",
     ]
     for key in (
         "scenario",
@@ -239,15 +295,15 @@ def write_documents(
         md += ["", f"This design asks for the study's own analysis: {ANALYSES[analysis]}."]
         htm.append("<p>" + html.escape(md[-1]) + "</p>")
     for fam in families:
-        rows = metric_table(summary, fam)
-        defs = definitions(summary, fam)
+        rows = metric_table(per_pipeline, fam)
+        defs = definitions(per_pipeline, fam)
         md += ["", f"## {fam or 'other'}", "", _md_table(rows), "", *defs, *([""] if defs else [])]
         htm += [f"<h2>{html.escape(fam or 'other')}</h2>", _html_table(rows)]
         if defs:  # the same lines, without the Markdown bold
             htm.append("<ul>" + "".join(f"<li>{html.escape(d[2:].replace('**', ''))}</li>" for d in defs))
             htm.append("</ul>")
         htm.append("<div>")
-        for name, info in summary["metrics"].items():
+        for name, info in shown.items():
             if info.get("family") != fam:
                 continue
             if not any(f"{name}-{kind}.png" in figures for kind in ("bar", "paired", "dist")):
@@ -264,6 +320,10 @@ def write_documents(
                 md.append(f"({name}: one trial per {per} and pipeline; the paired figure shows every trial)")
                 htm.append(f"<p>{html.escape(md[-1])}</p>")
         htm.append("</div>")
+    if recorded:
+        block = recorded_section(summary, sorted(recorded))
+        md += block
+        htm.append(_md_block_to_html(block))
     if references:
         md += [
             "",
@@ -294,11 +354,9 @@ def write_documents(
     if questionnaire:
         md += questionnaire
         htm += ["<h2>Questionnaires</h2>", _md_to_html_table(questionnaire)]
-    prov = design.get("provenance", {})
-    md += ["", "## Provenance", "", "```", *(f"{k}: {v}" for k, v in prov.items()), "```"]
-    htm.append(
-        "<h2>Provenance</h2><pre>" + html.escape("\n".join(f"{k}: {v}" for k, v in prov.items())) + "</pre>"
-    )
+    block = provenance_section(design)
+    md += block
+    htm.append(_md_block_to_html(block))
     rrds = design.get("recordings", [])
     if rrds:
         md += ["", "## Recordings", ""] + [f"- [{Path(r).name}]({r})" for r in rrds]

@@ -222,7 +222,9 @@ def test_a_metric_that_never_varies_gets_no_figures(compared, tmp_path):
     assert not any(f.startswith("hand_path_length-") for f in figs)
     assert "conflict_fraction-bar.png" in figs  # a varying metric keeps its three
     md = (d / "report.md").read_text()
-    assert "(hand_path_length: the same value in every trial, or none; no figure)" in md
+    # the same for both pipelines in every trial, too: said once, in the recorded table (issue #19)
+    recorded = md.split("## Recorded, the same for every pipeline")[1].split("\n## ")[0]
+    assert "| hand_path_length |" in recorded
 
 
 def test_one_trial_per_participant_draws_no_distribution_beside_the_paired_figure(compared, tmp_path):
