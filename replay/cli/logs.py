@@ -117,3 +117,32 @@ def view(
     else:
         log_to_rrd(prepare_log(path, mapping).log, out, robot=robot)
     err.print(f"wrote {out}", markup=False)
+
+
+@commands.command()
+def recover(
+    src: Annotated[Path, typer.Argument(help="The damaged log (MCAP, ROS1 bag or ROS2 bag).")],
+    dst: Annotated[Path, typer.Argument(help="Where to write the recovered log (never IN).")],
+    fmt: Annotated[
+        str | None,
+        typer.Option(
+            "--format", "-f", help="mcap, ros1, ros2 or parquet (default: DST's suffix, else mcap)."
+        ),
+    ] = None,
+    mapping: MappingOpt = None,
+) -> None:
+    """Write a valid, fully indexed log from a damaged one: everything readable, and say what was lost."""
+    from ..readers.recover import recover as run_recover
+
+    r = run_recover(src, dst, fmt, mapping)
+    for name, n in r.samples.items():
+        err.print(f"recovered {name}: {n} samples", markup=False)
+    for w in r.notes:
+        err.print(f"warning: {w}", markup=False)
+    for w in r.lost:
+        err.print(f"lost: {w}", markup=False)
+    err.print(
+        f"wrote {r.dst} ({r.fmt}): {len(r.samples)} streams, {r.total} samples, {r.events} events;"
+        f" {len(r.lost)} damaged parts lost",
+        markup=False,
+    )

@@ -34,6 +34,9 @@ OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA, OP_DATA_END = 0x07
 _ENCODINGS = {"cdr": "cdr", "ros1": "ros1", "json": "json"}
 _INDEX_ENTRY = np.dtype([("t", "<u8"), ("o", "<u8")])
 _LOOSE_BATCH = 65536  # messages outside chunks are handed on in batches of this size
+_SALVAGE_STEP = 1 << 16  # compressed bytes fed at a time when a cut chunk is salvaged
+_SCAN_WINDOW = 1 << 20  # bytes read at a time when scanning for the next valid record
+_COMPRESSIONS = (b"", b"zstd", b"lz4")
 
 
 class _Buf:
@@ -107,6 +110,48 @@ def _decompress(compression: str, data: bytes, size: int, place: str) -> bytes:
     return out
 
 
+def _decompress_prefix(compression: str, data: bytes, size: int) -> bytes:
+    """What a cut-short chunk's compressed bytes give, decompressed as a stream.
+
+    Fed in pieces so that the output before a damaged or missing block survives; at most
+    ``size`` bytes (the chunk's stated uncompressed size) are kept.
+    """
+    if compression == "":
+        return bytes(data[:size])
+    if compression == "zstd":
+        import zstandard
+
+        dec = zstandard.ZstdDecompressor().decompressobj()
+    elif compression == "lz4":
+        import lz4.frame
+
+        dec = lz4.frame.LZ4FrameDecompressor()
+    else:
+        return b""
+    out: list[bytes] = []
+    got = 0
+    view = memoryview(data)
+    try:
+        for off in range(0, len(data), _SALVAGE_STEP):
+            part = dec.decompress(bytes(view[off : off + _SALVAGE_STEP]))
+            out.append(part)
+            got += len(part)
+            if got >= size:
+                break
+    except Exception:  # the codecs raise their own error types; keep what came before
+        pass
+    return b"".join(out)[:size]
+
+
+def _chunk_header(body: bytes | memoryview, place: str) -> tuple[int, int, int, int, str, int, int]:
+    """(start, end, uncompressed size, crc, compression, records start, records length) of a chunk."""
+    b = _Buf(body, place)
+    start, end, size, crc = b.u64(), b.u64(), b.u64(), b.u32()
+    compression = b.string()
+    n = b.u64()
+    return start, end, size, crc, compression, b.i, n
+
+
 class _McapFile:
     def __init__(self, path: Path, salvage: bool, time_range: tuple[int, int] | None) -> None:
         self.path = path
@@ -122,6 +167,8 @@ class _McapFile:
         self.metadata: dict[str, dict[str, str]] = {}
         self.counts: dict[int, int] = {}
         self.chunk_ranges: list[tuple[int, int, int]] = []  # (start_ns, end_ns, offset) from the index
+        self.chunk_indexes: dict[int, list[int]] = {}  # chunk offset -> its message index offsets (salvage)
+        self.chunk_no = -1  # the ordinal of the last chunk the walk met, for warnings
 
     # -- records ---------------------------------------------------------------------
     def record_at(self, pos: int) -> tuple[int, int]:
@@ -196,11 +243,20 @@ class _McapFile:
                 elif op == OP_CHUNK_INDEX:
                     start_t, end_t, offset = b.u64(), b.u64(), b.u64()
                     self.chunk_ranges.append((start_t, end_t, offset))
+                    if self.salvage:  # where its message indexes are, to count what a damaged chunk loses
+                        b.u64()
+                        end_map = b.u32() + b.i
+                        idx = []
+                        while b.i < end_map:
+                            b.u16()
+                            idx.append(b.u64())
+                        self.chunk_indexes[offset] = idx
                 pos += 9 + length
         except Damaged as exc:
             self.warnings.append(f"{exc.place}: {exc.problem}; the summary is ignored")
             self.counts.clear()
             self.chunk_ranges.clear()
+            self.chunk_indexes.clear()
 
     # -- data section ----------------------------------------------------------------
     def batches(self) -> Iterator[RawBatch]:
@@ -218,47 +274,277 @@ class _McapFile:
         indexes: list[bytes] = []
         loose: dict[int, tuple[list, list]] = {}
         skip = self._skipped_chunks()
+        chunk = self._chunk if not self.salvage else self._chunk_or_skip
         while pos < self.size:
-            op, length = self.record_at(pos)
+            try:
+                op, length = self.record_at(pos)
+                if self.salvage:
+                    self._check_record(pos, op, length)
+            except Damaged as exc:
+                if not self.salvage:
+                    raise
+                if held is not None:
+                    yield from chunk(*held, indexes)
+                    held, indexes = None, []
+                nxt = yield from self._after_damage(pos, exc)
+                if nxt is None:
+                    break
+                pos = nxt
+                continue
             if op == OP_MESSAGE_INDEX:
                 if held is not None:
                     indexes.append(self.content(length))
                 pos += 9 + length
                 continue
             if held is not None:
-                yield from self._chunk(*held, indexes)
+                yield from chunk(*held, indexes)
                 held, indexes = None, []
             if op in (OP_DATA_END, OP_FOOTER):
                 break
             if op == OP_CHUNK:
+                self.chunk_no += 1
                 held = None if pos in skip else (pos, self.content(length))
                 pos += 9 + length
                 continue
             body = self.content(length)
             b = _Buf(body, f"record at byte {pos}")
-            if op == OP_SCHEMA:
-                self.schema(b)
-            elif op == OP_CHANNEL:
-                self.channel(b)
-            elif op == OP_METADATA:
-                name = b.string()
-                self.metadata[name] = b.str_map()
-            elif op == OP_MESSAGE:
-                cid, _seq, log_time = b.u16(), b.u32(), b.u64()
-                if cid not in self.connections:
-                    raise Damaged(f"record at byte {pos}", f"message on channel {cid}, which is not declared")
-                ts, ps = loose.setdefault(cid, ([], []))
-                ts.append(log_time)
-                ps.append(body[22:])
-                if len(ts) >= _LOOSE_BATCH:
-                    yield RawBatch.from_payloads(cid, np.array(ts, dtype=np.int64), ps)
-                    loose[cid] = ([], [])
+            try:
+                if op == OP_SCHEMA:
+                    self.schema(b)
+                elif op == OP_CHANNEL:
+                    self.channel(b)
+                elif op == OP_METADATA:
+                    name = b.string()
+                    self.metadata[name] = b.str_map()
+                elif op == OP_MESSAGE:
+                    cid, _seq, log_time = b.u16(), b.u32(), b.u64()
+                    if cid not in self.connections:
+                        raise Damaged(
+                            f"record at byte {pos}", f"message on channel {cid}, which is not declared"
+                        )
+                    ts, ps = loose.setdefault(cid, ([], []))
+                    ts.append(log_time)
+                    ps.append(body[22:])
+                    if len(ts) >= _LOOSE_BATCH:
+                        yield RawBatch.from_payloads(cid, np.array(ts, dtype=np.int64), ps)
+                        loose[cid] = ([], [])
+            except Damaged as exc:
+                if not self.salvage:
+                    raise
+                self.warnings.append(f"{exc.place}: {exc.problem}; skipped this record")
             pos += 9 + length
         if held is not None:
-            yield from self._chunk(*held, indexes)
+            yield from chunk(*held, indexes)
         for cid, (ts, ps) in loose.items():
             if ts:
                 yield RawBatch.from_payloads(cid, np.array(ts, dtype=np.int64), ps)
+
+    # -- salvage ---------------------------------------------------------------------
+    def _check_record(self, pos: int, op: int, length: int) -> None:
+        """Salvage: a record whose opcode is unknown, or a chunk whose length does not hold exactly its
+        fields, is damage (a wrong length would send the walk into the middle of other data)."""
+        if op > OP_DATA_END + 1:
+            raise Damaged(f"byte {pos}", f"unknown record opcode 0x{op:02x} (corrupt data?)")
+        if op != OP_CHUNK:
+            return
+        head = self.f.read(49)
+        self.f.seek(pos + 9)
+        if len(head) >= 40:
+            (clen,) = struct.unpack_from("<I", head, 28)
+            if clen <= 4 and len(head) >= 40 + clen:
+                (n,) = struct.unpack_from("<Q", head, 32 + clen)
+                if 40 + clen + n == length:
+                    return
+        raise Damaged(f"chunk at byte {pos}", "the chunk's length does not match its fields (corrupt header)")
+
+    def _chunk_name(self, pos: int, body: bytes | None) -> str:
+        """``chunk at byte 4096 (chunk 3, log time a to b ns)``; times from the index, else its header."""
+        times = next(((s, e) for s, e, off in self.chunk_ranges if off == pos), None)
+        if times is None and body is None:
+            self.f.seek(pos + 9)
+            body = self.f.read(16)
+        if times is None and len(body) >= 16:
+            times = struct.unpack_from("<QQ", body, 0)
+        span = f", log time {times[0]} to {times[1]} ns" if times else ""
+        return f"chunk at byte {pos} (chunk {self.chunk_no}{span})"
+
+    @staticmethod
+    def _indexed_count(indexes: list[bytes]) -> int | None:
+        """How many messages a chunk's message index records list, or None where they are unusable."""
+        if not indexes:
+            return None
+        n = 0
+        for rec in indexes:
+            if len(rec) < 6:
+                return None
+            _cid, nbytes = struct.unpack_from("<HI", rec, 0)
+            if nbytes != len(rec) - 6 or nbytes % 16:
+                return None
+            n += nbytes // 16
+        return n
+
+    def _lost_in(self, pos: int, indexes: list[bytes]) -> int | None:
+        """The message count of the chunk at ``pos``: its message index records, else the summary's."""
+        lost = self._indexed_count(indexes)
+        if lost is None and pos in self.chunk_indexes:
+            recs = []
+            try:
+                for off in self.chunk_indexes[pos]:
+                    op, length = self.record_at(off)
+                    if op != OP_MESSAGE_INDEX:
+                        return None
+                    recs.append(self.content(length))
+            except Damaged:
+                return None
+            lost = self._indexed_count(recs)
+        return lost
+
+    def _chunk_or_skip(self, pos: int, body: bytes, indexes: list[bytes]) -> Iterator[RawBatch]:
+        """Salvage: a chunk's batches, or none and a warning when it fails its CRC or does not decompress."""
+        try:
+            batches = list(self._chunk(pos, body, indexes))
+        except Damaged as exc:
+            lost = self._lost_in(pos, indexes)
+            count = f"{lost} messages lost" if lost is not None else "its messages lost (count unknown)"
+            self.warnings.append(f"{self._chunk_name(pos, body)}: {exc.problem}; dropped the chunk, {count}")
+            return
+        yield from batches
+
+    def _after_damage(self, pos: int, exc: Damaged) -> Iterator[RawBatch]:
+        """Salvage at a record that cannot be read: the readable part of a cut chunk, then where to go on.
+
+        Returns (as the generator's value) the offset of the next valid record, or None when
+        reading ends here.
+        """
+        self.f.seek(pos)
+        head = self.f.read(9)
+        footer_ok = self._has_footer()
+        is_chunk = len(head) == 9 and head[0] == OP_CHUNK
+        if is_chunk:
+            self.chunk_no += 1
+        if is_chunk and not footer_ok:
+            yield from self._cut_chunk(pos)
+            return None
+        nxt = self._next_chunk_from_index(pos)
+        how = "the chunk index"
+        if nxt is None:
+            nxt = self._scan_for_record(pos + 1)
+            how = "a scan"
+        if nxt is None:
+            self.warnings.append(f"{exc.place}: {exc.problem}; dropped everything from there on")
+            return None
+        what = f"{exc.place}: {exc.problem};"
+        if is_chunk:
+            lost = self._lost_in(pos, [])
+            if lost is None:
+                lost = self._count_indexes_at(nxt)
+            count = f"{lost} messages lost" if lost is not None else "its messages lost (count unknown)"
+            what = f"{self._chunk_name(pos, None)}: {exc.problem}; dropped the chunk, {count};"
+        self.warnings.append(
+            f"{what} skipped {nxt - pos} bytes to the next valid record at byte {nxt} (found by {how})"
+        )
+        return nxt
+
+    def _has_footer(self) -> bool:
+        if self.size < len(MAGIC) * 2 + 29:
+            return False
+        self.f.seek(self.size - len(MAGIC) - 29)
+        tail = self.f.read(29 + len(MAGIC))
+        return tail[-8:] == MAGIC and tail[0] == OP_FOOTER
+
+    def _next_chunk_from_index(self, pos: int) -> int | None:
+        later = [off for _s, _e, off in self.chunk_ranges if off > pos]
+        return min(later) if later else None
+
+    def _scan_for_record(self, start: int) -> int | None:
+        """The offset of the next byte from ``start`` where a well-formed chunk record starts, or None.
+
+        A candidate must be an opcode 0x06 whose length holds exactly its header fields and
+        records and ends inside the file; its CRC is checked when it is read.
+        """
+        pos = start
+        while pos < self.size:
+            self.f.seek(pos)
+            win = self.f.read(_SCAN_WINDOW + 64)
+            if len(win) < 9:
+                return None
+            at = self._candidate(win, 0)
+            while at >= 0:
+                if self._plausible(win, at, pos):
+                    return pos + at
+                at = self._candidate(win, at + 1)
+            pos += _SCAN_WINDOW
+        return None
+
+    @staticmethod
+    def _candidate(win: bytes, at: int) -> int:
+        """The next byte from ``at`` that is a chunk or message index opcode, or -1."""
+        a, b = win.find(b"\x06", at, _SCAN_WINDOW), win.find(b"\x07", at, _SCAN_WINDOW)
+        return b if a < 0 else a if b < 0 else min(a, b)
+
+    def _plausible(self, win: bytes, at: int, base: int) -> bool:
+        """Whether ``win[at:]`` starts a well-formed chunk or message index record."""
+        unpack = struct.unpack_from
+        if at + 15 > len(win):
+            return False
+        op, length = unpack("<BQ", win, at)
+        if base + at + 9 + length > self.size:
+            return False
+        if op == OP_MESSAGE_INDEX:
+            _cid, nbytes = unpack("<HI", win, at + 9)
+            if nbytes != length - 6 or nbytes % 16:
+                return False
+            nxt = at + 9 + length  # a message index is followed by another, a chunk or the data end
+            return nxt < len(win) and win[nxt] in (OP_MESSAGE_INDEX, OP_CHUNK, OP_DATA_END)
+        if at + 49 > len(win):
+            return False
+        start, end, _size, _crc, clen = unpack("<QQQII", win, at + 9)
+        c_at = at + 41
+        return (
+            start <= end
+            and clen <= 4
+            and c_at + clen + 8 <= len(win)
+            and win[c_at : c_at + clen] in _COMPRESSIONS
+            and 40 + clen + unpack("<Q", win, c_at + clen)[0] == length
+        )
+
+    def _count_indexes_at(self, pos: int) -> int | None:
+        """Messages listed by the message index records that start at ``pos``, or None if none do."""
+        recs = []
+        try:
+            while pos < self.size:
+                op, length = self.record_at(pos)
+                if op != OP_MESSAGE_INDEX:
+                    break
+                recs.append(self.content(length))
+                pos += 9 + length
+        except Damaged:
+            pass
+        return self._indexed_count(recs)
+
+    def _cut_chunk(self, pos: int) -> Iterator[RawBatch]:
+        """The whole messages at the start of a chunk that the end of the file cuts short."""
+        self.f.seek(pos + 9)
+        body = self.f.read()
+        name = self._chunk_name(pos, body)
+        try:
+            _s, _e, size, _crc, compression, at, _n = _chunk_header(body, f"chunk at byte {pos}")
+            data = _decompress_prefix(compression, body[at:], size)
+            found = self._scan_chunk(data, f"chunk at byte {pos}", partial=True)
+            buf = np.frombuffer(data, dtype=np.uint8)
+            batches = [self._batch(cid, buf, offsets, name) for cid, offsets in found]
+        except Damaged as exc:
+            self.warnings.append(
+                f"{name}: the file ends inside it (truncated file?) and {exc.problem};"
+                " dropped it and everything after it"
+            )
+            return
+        kept = sum(len(b) for b in batches)
+        self.warnings.append(
+            f"{name}: the file ends inside it (truncated file?); kept the {kept} whole messages of its"
+            " readable part, dropped the rest of the file"
+        )
+        yield from batches
 
     def _skipped_chunks(self) -> set[int]:
         if self.time_range is None or not self.chunk_ranges:
@@ -297,21 +583,30 @@ class _McapFile:
                 return None  # channel declared inside the chunk, or an odd index: walk instead
             entries = np.frombuffer(rec, dtype=_INDEX_ENTRY, offset=6)
             offsets = np.sort(entries["o"].astype(np.int64))  # recorded order, not index order
-            if offsets.size and (offsets[-1] + 31 > buf.size or np.any(buf[offsets] != OP_MESSAGE)):
+            if offsets.size and (
+                offsets[0] < 0 or offsets[-1] + 31 > buf.size or np.any(buf[offsets] != OP_MESSAGE)
+            ):
                 return None
             out.append((cid, offsets))
         return out
 
-    def _scan_chunk(self, data: bytes, place: str) -> list[tuple[int, np.ndarray]]:
-        """Walk a chunk's records one by one (no usable message index)."""
+    def _scan_chunk(self, data: bytes, place: str, partial: bool = False) -> list[tuple[int, np.ndarray]]:
+        """Walk a chunk's records one by one (no usable message index).
+
+        ``partial``: the chunk was cut short; its last, incomplete record ends the walk.
+        """
         found: dict[int, list[int]] = {}
         pos, end = 0, len(data)
         unpack = struct.unpack_from
         while pos < end:
             if pos + 9 > end:
+                if partial:
+                    break
                 raise Damaged(f"{place}, byte {pos} of its records", "record header cut off")
             op, length = unpack("<BQ", data, pos)
             if pos + 9 + length > end:
+                if partial:
+                    break
                 raise Damaged(f"{place}, byte {pos} of its records", "record runs past the end of the chunk")
             if op == OP_MESSAGE:
                 (cid,) = unpack("<H", data, pos + 9)

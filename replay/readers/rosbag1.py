@@ -58,6 +58,8 @@ _MSG_HEADER_LEN = 38
 _INFLATE_STEP = 1 << 18
 #: payload bytes of unchunked messages gathered before they are handed on as batches
 _LOOSE_FLUSH_BYTES = 1 << 22
+#: bytes read at a time when salvage scans for the next valid record
+_SCAN_WINDOW = 1 << 20
 
 
 def read_ros1(path: str | Path, salvage: bool = False) -> RawLog:
@@ -80,6 +82,13 @@ def ros1_msgtype(name: str) -> str:
     if len(parts) == 2 and all(parts):
         return f"{parts[0]}/msg/{parts[1]}"
     return name
+
+
+def _find_all(data: bytes, key: bytes, end: int) -> Iterator[int]:
+    at = data.find(key, 0, end)
+    while at >= 0:
+        yield at
+        at = data.find(key, at + 1, end)
 
 
 def _one_line(text: object) -> str:
@@ -222,6 +231,9 @@ class _Bag:
         # messages stored outside chunks: conn -> (times, payloads), and their total bytes
         self.loose: dict[int, tuple[list[int], list[bytes]]] = {}
         self.loose_bytes = 0
+        # salvage: chunk position -> (start ns, end ns, messages) from the index section's chunk infos
+        self.chunk_infos: dict[int, tuple[int, int, int]] = {}
+        self.chunk_no = -1  # the ordinal of the last chunk the walk met, for warnings
 
     # ---- opening: the file as a whole ----------------------------------------------
 
@@ -288,8 +300,14 @@ class _Bag:
                 if op == OP_CONNECTION:
                     self._connection(header, fields, data, f"byte {pos}")
                 else:
-                    for conn, n in self._chunk_info_counts(header, fields, data):
+                    pairs = self._chunk_info_counts(header, fields, data)
+                    for conn, n in pairs:
                         counts[conn] = counts.get(conn, 0) + n
+                    if self.salvage:
+                        try:
+                            self._note_chunk_info(header, fields, pairs)
+                        except (ValueError, struct.error):
+                            pass  # the chunk's time range and count are then unknown
                 pos = data_pos + dlen
         except (Damaged, ValueError, struct.error):
             return
@@ -297,6 +315,12 @@ class _Bag:
             # what was read before any damage is what the index states
             self.log.indexed_counts.update(counts)
         self.index_read = True
+
+    def _note_chunk_info(self, header: bytes, fields: Fields, pairs: list[tuple[int, int]]) -> None:
+        (chunk_pos,) = struct.unpack("<Q", _value(header, fields, b"chunk_pos", 8))
+        s0, n0 = struct.unpack("<II", _value(header, fields, b"start_time", 8))
+        s1, n1 = struct.unpack("<II", _value(header, fields, b"end_time", 8))
+        self.chunk_infos[chunk_pos] = (s0 * _NS + n0, s1 * _NS + n1, sum(n for _, n in pairs))
 
     @staticmethod
     def _chunk_info_counts(header: bytes, fields: Fields, data: bytes) -> list[tuple[int, int]]:
@@ -402,14 +426,27 @@ class _Bag:
         pos = self.first_record
         try:
             while pos < self.size:
-                op, header, fields, data_pos, dlen = self._record(f, pos)
+                try:
+                    op, header, fields, data_pos, dlen = self._record(f, pos)
+                except Damaged as d:
+                    if not self.salvage:
+                        raise
+                    nxt = self._resync(f, pos, d)
+                    if nxt is None:
+                        raise
+                    pos = nxt
+                    continue
                 if op == OP_MSG_DATA:
                     self._loose_message(header, fields, f.read(dlen), f"byte {pos}")
                     if self.loose_bytes >= _LOOSE_FLUSH_BYTES:
                         yield from self._flush_loose()
                 elif op == OP_CHUNK:
                     yield from self._flush_loose()
-                    yield from self._chunk(f, header, fields, pos, data_pos, dlen)
+                    self.chunk_no += 1
+                    if self.salvage and data_pos + dlen <= self.size:
+                        yield from self._chunk_or_skip(f, header, fields, pos, data_pos, dlen)
+                    else:
+                        yield from self._chunk(f, header, fields, pos, data_pos, dlen)
                 elif op == OP_CONNECTION:
                     self._connection(header, fields, f.read(dlen), f"byte {pos}")
                 elif op == OP_CHUNK_INFO and not self.index_read:
@@ -433,6 +470,94 @@ class _Bag:
                 yield from self._flush_loose()
             raise
         yield from self._flush_loose()
+
+    # ---- salvage: skipping damaged chunks ----------------------------------------------
+
+    def _chunk_name(self, pos: int) -> str:
+        info = self.chunk_infos.get(pos)
+        span = f", log time {info[0]} to {info[1]} ns" if info else ""
+        return f"chunk at byte {pos} (chunk {self.chunk_no}{span})"
+
+    def _lost(self, f: BinaryIO, pos: int, after: int, kept: int) -> str:
+        """How many messages of the chunk at ``pos`` were lost: from the index section's chunk info,
+        else from the index data records at ``after`` (they follow a chunk)."""
+        info = self.chunk_infos.get(pos)
+        total = info[2] if info else self._count_index_data(f, after)
+        if total is None:
+            return "its messages lost (count unknown)" if not kept else "the rest lost (count unknown)"
+        return f"{max(total - kept, 0)} messages lost"
+
+    def _count_index_data(self, f: BinaryIO, pos: int) -> int | None:
+        total = None
+        try:
+            while pos < self.size:
+                op, header, fields, data_pos, dlen = self._record(f, pos)
+                if op != OP_INDEX_DATA:
+                    break
+                total = (total or 0) + _u32(header, fields, b"count")
+                pos = data_pos + dlen
+        except (Damaged, ValueError, struct.error):
+            pass
+        return total
+
+    def _chunk_or_skip(
+        self, f: BinaryIO, header: bytes, fields: Fields, pos: int, data_pos: int, dlen: int
+    ) -> Iterator[RawBatch]:
+        """Salvage: a whole chunk that does not decompress or parse is skipped; the walk goes on."""
+        kept = 0
+        try:
+            for batch in self._chunk(f, header, fields, pos, data_pos, dlen):
+                kept += len(batch)
+                yield batch
+        except Damaged as d:
+            problem = d.problem.removesuffix("; dropped this chunk")
+            if d.place != f"chunk at byte {pos}":
+                problem = f"{d.place}: {problem}"
+            kept_text = f"kept its first {kept} messages, " if kept else "dropped the chunk, "
+            lost = self._lost(f, pos, data_pos + dlen, kept)
+            self.log.warnings.append(f"{self._chunk_name(pos)}: {problem}; {kept_text}{lost}")
+        f.seek(data_pos + dlen)
+
+    def _resync(self, f: BinaryIO, pos: int, d: Damaged) -> int | None:
+        """Salvage at a record that does not parse: the position of the next chunk (from the index
+        section's chunk infos, else by scanning), with a warning; None where there is none."""
+        later = [p for p in self.chunk_infos if p > pos]
+        nxt, how = (min(later), "the index") if later else (self._scan(f, pos + 1), "a scan")
+        if nxt is None:
+            return None
+        what = f"{d.place}: {d.problem}"
+        info, listed = self.chunk_infos.get(pos), self._count_index_data(f, nxt)
+        if info is not None or listed is not None:  # a chunk's header: its index data follows it
+            self.chunk_no += 1
+            lost = info[2] if info is not None else listed
+            what = f"{self._chunk_name(pos)}: {d.problem}; dropped the chunk, {lost} messages lost"
+        self.log.warnings.append(
+            f"{what}; skipped {nxt - pos} bytes to the next valid record at byte {nxt} (found by {how})"
+        )
+        return nxt
+
+    def _scan(self, f: BinaryIO, start: int) -> int | None:
+        """The next position from ``start`` where a well-formed chunk or index data record starts."""
+        pos = start
+        keys = (b"\x04\x00\x00\x00op=\x05", b"\x04\x00\x00\x00op=\x04")
+        while pos < self.size:
+            f.seek(pos)
+            win = f.read(_SCAN_WINDOW + 512)
+            hits = sorted(h for k in keys for h in _find_all(win, k, _SCAN_WINDOW))
+            for h in hits:
+                # the op field may come after others: try each header start up to 256 bytes before it
+                for hs in range(h, max(h - 256, 4) - 1, -1):
+                    (hlen,) = _U32.unpack_from(win, hs - 4)
+                    if hs + hlen < h + 8 or hs + hlen + 4 > len(win):
+                        continue
+                    try:
+                        op, _hdr, _fields_, data_pos, dlen = self._record(f, pos + hs - 4)
+                    except Damaged:
+                        continue
+                    if op in (OP_CHUNK, OP_INDEX_DATA) and data_pos + dlen <= self.size:
+                        return pos + hs - 4
+            pos += _SCAN_WINDOW
+        return None
 
     def _unknown_op(self, op: int, place: str, where: str) -> None:
         if (where, op) not in self.unknown_ops:
