@@ -153,6 +153,8 @@ def run_comparison(
     design = {**(design or {}), "recordings": recordings}
     write_metrics(rows, out)
     df = pd.read_parquet(out / "metrics.parquet") if rows else pd.DataFrame()
+    if not design.get("scenario") and "scenario" in df:  # the scenarios the logs name themselves
+        design["scenario"] = ", ".join(sorted({str(x) for x in df["scenario"].dropna()} - {""}))
     from .. import __version__
     from ..metrics import get_metric
     from ..plugins import provenance

@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import re
 from pathlib import Path
 from typing import Any
 
@@ -130,7 +131,7 @@ def definitions(summary: dict[str, Any], family: str) -> list[str]:
     for name, info in summary["metrics"].items():
         if info.get("family") == family and info.get("definition"):
             how = ", ".join(x for x in (info.get("unit", ""), info.get("direction", "")) if x)
-            out.append(f"- **{name}** ({how}): {info['definition']}")
+            out.append(f"- **{name}** ({how}): {info['definition'].replace('``', '`')}")
     return out
 
 
@@ -155,6 +156,13 @@ def _html_table(rows: list[list[str]]) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def _inline(text: str) -> str:
+    """Escaped text with Markdown's **bold** and `code` (RST's ``code`` too) as HTML."""
+    out = html.escape(text.replace("``", "`"))
+    out = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", out)
+    return re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
+
+
 def _md_block_to_html(lines: list[str]) -> str:
     """A small Markdown block (``##`` headings, pipe tables, ``- `` items, paragraphs) as HTML."""
     out, table = [], []
@@ -168,9 +176,9 @@ def _md_block_to_html(lines: list[str]) -> str:
         if ln.startswith("## "):
             out.append(f"<h2>{html.escape(ln[3:])}</h2>")
         elif ln.startswith("- "):
-            out.append(f"<p>• {html.escape(ln[2:])}</p>")
+            out.append(f"<p>• {_inline(ln[2:])}</p>")
         elif ln.strip():
-            out.append(f"<p>{html.escape(ln)}</p>")
+            out.append(f"<p>{_inline(ln)}</p>")
     return "\n".join(out)
 
 
@@ -182,7 +190,7 @@ def _md_to_html_table(lines: list[str]) -> str:
         "<table><thead><tr>"
         + "".join(f"<th>{html.escape(h)}</th>" for h in head)
         + "</tr></thead><tbody>"
-        + "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
+        + "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in body)
         + "</tbody></table>"
     )
 
@@ -193,9 +201,10 @@ def recorded_section(summary: dict[str, Any], names: list[str]) -> list[str]:
         "",
         "## Recorded, the same for every pipeline",
         "",
-        "In open loop every pipeline replays the same recording, so metrics computed only from recorded "
-        "streams (the person's hand, the recorded robot) have the same value for every pipeline in every "
-        "trial; they describe the logs, not the pipelines, and are shown once.",
+        "In open loop every pipeline replays the same recording: a metric computed from recorded streams "
+        "alone (the person's hand, the recorded robot), or from a part that every pipeline compared here "
+        "shares (the same intent model, say), has the same value for every pipeline in every trial. These "
+        "describe the logs, not a difference between the pipelines, and are shown once.",
         "",
         "| metric | unit | n | mean | SEM | 95 % CI | definition |",
         "|---|---|---|---|---|---|---|",
@@ -278,9 +287,11 @@ def write_documents(
         "mode",
         "shrunk",
     ):
-        if key in design:
-            md.append(f"- **{key}**: {design[key]}")
-            htm.append(f"<li><b>{key}</b>: {html.escape(str(design[key]))}</li>")
+        if key in design and design[key] not in ("", [], None):
+            value = design[key]
+            text = ", ".join(map(str, value)) if isinstance(value, list | tuple) else str(value)
+            md.append(f"- **{key}**: {text}")
+            htm.append(f"<li><b>{key}</b>: {html.escape(text)}</li>")
     md += ["", f"Units of analysis: each {summary['unit']}'s trials are averaged first.", ""]
     htm.append(f"</ul><p>Units of analysis: each {summary['unit']}'s trials are averaged first.</p>")
     md.append(
@@ -300,7 +311,7 @@ def write_documents(
         md += ["", f"## {fam or 'other'}", "", _md_table(rows), "", *defs, *([""] if defs else [])]
         htm += [f"<h2>{html.escape(fam or 'other')}</h2>", _html_table(rows)]
         if defs:  # the same lines, without the Markdown bold
-            htm.append("<ul>" + "".join(f"<li>{html.escape(d[2:].replace('**', ''))}</li>" for d in defs))
+            htm.append("<ul>" + "".join(f"<li>{_inline(d[2:])}</li>" for d in defs))
             htm.append("</ul>")
         htm.append("<div>")
         for name, info in shown.items():

@@ -5,8 +5,10 @@
    (``nearest-goal``, ``complementary-goal``); each run is saved with its manifest.
 3. Closed loop: the reaching world is re-simulated against each pipeline for a few
    synthetic participants.
-4. Results: one row per run (``results.csv``), a short report (``report.md``) and rerun
-   recordings of the first fixture's runs (``rrd/``).
+4. Results: one row per run (``results.csv``); the comparison report of the open-loop runs
+   (``report.md`` / ``report.html``, built by ``replay.report`` exactly as ``replay compare``
+   builds one, from ``metrics.parquet`` and ``design.json``) and of the closed-loop runs
+   (``closed/``); rerun recordings of the first fixture's runs (``rrd/``).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import pandas as pd
 
 from replay.atomic import write_text_atomic
 from replay.engine import run_closed_loop, run_open_loop
+from replay.metrics import evaluate
 from replay.pipelines import make_pipeline
 from replay.readers import open_log
 from replay.readers.writers import FORMATS, write_log
@@ -26,6 +29,7 @@ from replay.run import Run, save_run
 FIXTURES = Path(__file__).resolve().parents[3] / "fixtures"  # the repository's fixtures/
 SUFFIX = {"mcap": ".mcap", "ros1": ".bag", "ros2": "", "parquet": ".parquet"}
 PIPELINES = ("nearest-goal", "complementary-goal")
+INTENT = ["goal_accuracy", "time_to_settle", "conflict_fraction"]
 
 
 def fixture_logs(root: Path = FIXTURES) -> list[Path]:
@@ -46,7 +50,7 @@ def outcome(run: Run) -> dict:
         "seed": run.config.seed,
         "ticks": len(run.outputs["intent/goal"]) if "intent/goal" in run.outputs else 0,
     }
-    for r in evaluate(run, ["goal_accuracy", "time_to_settle", "conflict_fraction"]):
+    for r in evaluate(run, INTENT):
         row[r["metric"]] = r["value"]
     return row
 
@@ -69,12 +73,15 @@ def run_demo(out: Path, seed: int = 0) -> Iterator[str]:
     out.mkdir(parents=True, exist_ok=True)
     yield from _io_round(out)
     rows, first = [], None
-    for src in [p for p in fixture_logs() if "reaching" in p.name]:
+    long: dict[str, list[dict]] = {"open": [], "closed": []}  # the metrics tables of the two reports
+    sources = [p for p in fixture_logs() if "reaching" in p.name]
+    for src in sources:
         log = open_log(src)
         for name in PIPELINES:
             run = run_open_loop(log, make_pipeline(name), rate_hz=100.0, seed=seed)
             save_run(run, out / "runs" / run.log_id / name, inputs=[src])
             rows.append(outcome(run))
+            long["open"] += evaluate(run, INTENT)
             if first is None or first[0] == run.log_id:
                 first = (run.log_id, first[1] + [run] if first else [run])
         yield f"open loop {src.name}: {', '.join(PIPELINES)}"
@@ -98,12 +105,17 @@ def run_demo(out: Path, seed: int = 0) -> Iterator[str]:
             )
             save_run(run, out / "runs" / run.log_id / name)
             rows.append(outcome(run))
+            long["closed"] += evaluate(run, INTENT)
         yield f"closed loop participant {participant}: {', '.join(PIPELINES)}"
     table = pd.DataFrame(rows)
     write_text_atomic(out / "results.csv", table.to_csv(index=False))
     rrds = _recordings(out, first[1] if first else [])
-    write_text_atomic(out / "report.md", _report(table, rrds))
-    yield f"results: {out / 'results.csv'} ({len(table)} runs); report: {out / 'report.md'}"
+    _report(out, long["open"], "open", sources, rrds)
+    _report(out / "closed", long["closed"], "closed", [], [])
+    yield (
+        f"results: {out / 'results.csv'} ({len(table)} runs); report: {out / 'report.md'} "
+        f"(closed loop: {out / 'closed' / 'report.md'})"
+    )
     for r in rrds:
         yield f"recording: {r}"
 
@@ -122,25 +134,42 @@ def _recordings(out: Path, runs: list[Run]) -> list[Path]:
     return paths
 
 
-def _report(table: pd.DataFrame, rrds: list[Path]) -> str:
-    cols = [c for c in ("goal_accuracy", "time_to_settle", "conflict_fraction") if c in table]
-    summary = table.groupby(["mode", "pipeline"])[cols].agg(["mean", "count"]).round(3)
-    lines = [
-        "# hrc-replay demo",
-        "",
-        "Baseline pipelines replayed over the bundled reaching fixtures (open loop) and re-simulated",
-        "against synthetic participants (closed loop). `goal_accuracy`: fraction of ticks, after",
-        "the person's final choice, at which the predicted goal was that choice; `time_to_settle`:",
-        "seconds from the choice until the prediction stays right; `conflict_fraction`: fraction",
-        "of those ticks at which the robot headed for the person's object.",
-        "",
-        summary.to_markdown(),
-        "",
-        "Per run: `results.csv`; each run's outputs and manifest: `runs/<log_id>/<pipeline>/`.",
-    ]
-    if rrds:
-        lines += ["", "Recordings (open with `rerun FILE`):", ""] + [f"- `{p.name}`" for p in rrds]
-    return "\n".join(lines) + "\n"
+def _report(out: Path, rows: list[dict], mode: str, sources: list[Path], rrds: list[Path]) -> None:
+    """A comparison report of ``rows`` (the long metrics table of one loop), built by the same
+    machinery as ``replay compare``: ``metrics.parquet``, ``design.json``, then ``build_report``."""
+    import json
+
+    from replay import __version__
+    from replay.metrics import write_metrics
+    from replay.report import build_report
+    from replay.run import sha256_file
+
+    write_metrics(rows, out)
+    df = pd.DataFrame(rows)
+    other = "closed/report.md" if mode == "open" else "../report.md"
+    design = {
+        "scenario": "reaching",
+        "pipelines": list(PIPELINES),
+        "seeds": [0],
+        "mode": mode,
+        "n_logs": int(df["log_id"].nunique()),
+        "participants": sorted({str(x) for x in df["participant"].dropna()}),
+        "notes": [
+            "The demo: the baseline pipelines over the bundled reaching fixtures (open loop), and "
+            "re-simulated in the reaching world against three synthetic participants (closed loop).",
+            f"The {'closed' if mode == 'open' else 'open'}-loop report: {other}. Per run: results.csv "
+            "and runs/<log_id>/<pipeline>/ in the demo's folder.",
+        ],
+        "recordings": [str(p.relative_to(out)) for p in rrds],
+        "provenance": {
+            "package": f"hrc-replay {__version__}",
+            "command": "replay demo",
+            "inputs": {p.name: sha256_file(p) for p in sources},
+            "input_sizes": {p.name: p.stat().st_size for p in sources if p.is_file()},
+        },
+    }
+    write_text_atomic(out / "design.json", json.dumps(design, indent=2, sort_keys=True) + "\n")
+    build_report(out)
 
 
 __all__ = ["run_demo", "outcome", "fixture_logs"]
