@@ -141,3 +141,19 @@ def test_model_file_does_not_depend_on_where_the_logs_lie(tmp_path):
         files.append(out.read_bytes())
     assert files[0] == files[1]
     assert load_policy(tmp_path / "a.pt").meta["logs"] == ["cotransport-p01-t001", "cotransport-p01-t002"]
+
+
+def test_reuse_keeps_a_model_of_the_same_training_and_retrains_on_any_difference(logs, tmp_path):
+    path = tmp_path / "m.pt"
+    first = train_policy(logs, tiny(), path, 8, seed=1, progress=False, checkpoint_every=0, reuse=True)
+    assert not first.get("reused")
+    made = path.read_bytes()
+    again = train_policy(logs, tiny(), path, 8, seed=1, progress=False, checkpoint_every=0, reuse=True)
+    assert again["reused"] and path.read_bytes() == made
+    assert (again["first_loss"], again["last_loss"]) == (first["first_loss"], first["last_loss"])
+    for change in ({"steps": 9}, {"seed": 2}, {"logs": logs[:3]}):
+        args = {"steps": 8, "seed": 1, "logs": logs, **change}
+        res = train_policy(args["logs"], tiny(), path, args["steps"], seed=args["seed"], progress=False,
+                           checkpoint_every=0, reuse=True)  # fmt: skip
+        assert not res.get("reused"), change
+        train_policy(logs, tiny(), path, 8, seed=1, progress=False, checkpoint_every=0)  # back as it was

@@ -120,7 +120,14 @@ def _curve(losses: list[float], points: int = 100) -> list[float]:
 
 def _bar(progress: bool, total: int, done: int):
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     cols = [
         TextColumn("{task.description}"),
@@ -128,6 +135,8 @@ def _bar(progress: bool, total: int, done: int):
         MofNCompleteColumn(),
         TextColumn("loss {task.fields[loss]}"),
         TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
     ]
     bar = Progress(*cols, console=Console(stderr=True), disable=not progress)
     task = bar.add_task("training", total=total, completed=done, loss="-")
@@ -145,6 +154,7 @@ def train_policy(
     checkpoint_every: int = 500,
     split: str | None = "train",
     threads: int = THREADS,
+    reuse: bool = False,
 ) -> dict[str, Any]:
     """Train ``cfg.model`` for ``steps`` steps on the ``split`` logs (None: all) and write the
     model file ``out`` atomically (see ``model_file``).
@@ -154,6 +164,10 @@ def train_policy(
     data (from scratch when there is none). Returns ``first_loss`` and ``last_loss`` (means of
     the first and last ten steps), ``losses``, ``steps``, ``seconds`` (wall clock),
     ``resumed_from`` (a step or None), ``logs``, ``frames``, ``model`` and ``checkpoints``.
+
+    With ``reuse``, a model file ``out`` trained with the same configuration, seed, steps, split and
+    data (the frames' digest) is kept instead of training again (``reused`` is then True): the same
+    training would give the same file, byte for byte.
     """
     import torch
 
@@ -171,6 +185,10 @@ def train_policy(
     ds = _dataset(pairs, cfg)
     folder = checkpoint_dir(out)
     expect = {"config": cfg.to_json(), "seed": int(seed), "data": _digest(ds)}
+    if reuse:
+        kept = _trained_before(out, expect, steps, split, len(ds))
+        if kept is not None:
+            return {**kept, "seconds": time.perf_counter() - t0, "logs": len(pairs), "model": str(out)}
     with deterministic(seed, threads):
         model = build_model(cfg)
         opt = make_optimizer(model, cfg)
@@ -227,6 +245,7 @@ def train_policy(
             # log ids (else file names), never paths: the file must not depend on the folder
             "logs": [str(log.metadata.get("log_id") or Path(name).name) for log, name in pairs],
             "frames": len(ds),
+            "data": expect["data"],  # the frames' digest: a later run with reuse knows its data
             "first_loss": float(np.mean(head)),
             "last_loss": float(np.mean(tail)),
             "loss_curve": _curve(losses),
@@ -243,6 +262,40 @@ def train_policy(
         "frames": len(ds),
         "model": str(out),
         "checkpoints": str(folder),
+    }
+
+
+def _trained_before(
+    out: Path, expect: dict[str, Any], steps: int, split: str | None, frames: int
+) -> dict[str, Any] | None:
+    """What ``train_policy`` returns, from a model file at ``out`` made by the same training, or None."""
+    import torch
+
+    if not out.is_file():
+        return None
+    try:
+        d = torch.load(out, map_location="cpu", weights_only=True)
+        meta = d["meta"]
+        same = (
+            d["config"] == expect["config"]
+            and meta.get("seed") == expect["seed"]
+            and meta.get("data") == expect["data"]
+            and meta.get("steps") == steps
+            and meta.get("split") == (split or "all")
+        )
+    except Exception:  # not a model file of ours, or another version: train again
+        return None
+    if not same:
+        return None
+    return {
+        "first_loss": float(meta["first_loss"]),
+        "last_loss": float(meta["last_loss"]),
+        "losses": [],
+        "steps": steps,
+        "resumed_from": None,
+        "frames": frames,
+        "checkpoints": str(checkpoint_dir(out)),
+        "reused": True,
     }
 
 

@@ -285,9 +285,12 @@ def train_cotransport(
         path = out / "models" / f"{model}.pt"
         _say(progress, f"training {label} ({steps} steps on {len(train)} demonstrations)")
         t0 = time.perf_counter()
-        res = train_policy(train, cfg, path, steps, seed=SEED, progress=progress, split="train")
+        # a model trained before into this folder by the same training is kept: the preset run again
+        # costs its closed loop, not its 15 minutes of training
+        res = train_policy(train, cfg, path, steps, seed=SEED, progress=progress, split="train", reuse=True)
         took = time.perf_counter() - t0  # printed only: wall time is not reproducible
-        _say(progress, f"  {label}: loss {res['first_loss']:.4f} -> {res['last_loss']:.4f} in {took:.0f} s")
+        how = "kept from an identical earlier training" if res.get("reused") else f"in {took:.0f} s"
+        _say(progress, f"  {label}: loss {res['first_loss']:.4f} -> {res['last_loss']:.4f} {how}")
         models[name] = str(path.resolve())
         info[name] = {"first_loss": res["first_loss"], "last_loss": res["last_loss"], "frames": res["frames"]}
     training = {
