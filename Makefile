@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 TORCH  ?= 2.13.0
 
-.PHONY: demo test bench lint docs fixtures clean
+.PHONY: demo test bench lint docs fixtures clean fuzz
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
@@ -27,6 +27,15 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/replay bench --out benchmarks/latest.json
+
+# a long fuzz campaign over every reader (replay.testing.fuzz): FUZZ_INPUTS mutated inputs per
+# reader, seeded; each input that crashes a reader is recorded, with its exception, under
+# tests/readers/fuzz_regressions/<reader>/, which tests/readers/test_fuzz.py replays
+FUZZ_INPUTS ?= 1000000
+FUZZ_SEED   ?= $(shell date +%s)
+fuzz: $(STAMP)
+	nice $(PY) -m replay.testing.fuzz --inputs $(FUZZ_INPUTS) --seed $(FUZZ_SEED) \
+		--out tests/readers/fuzz_regressions
 
 # ruff, and the layers of pyproject.toml's import-linter contracts (readers know nothing above the
 # log, generic code names no study, ...)

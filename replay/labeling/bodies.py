@@ -15,6 +15,7 @@ import re
 from typing import Any
 
 from ..log import Segment
+from ..readers.errors import one_line
 from .schema import LabelSet, validate
 from .store import LabelDoc
 
@@ -25,13 +26,21 @@ _SEGMENT_KEYS = {"start_ns", "end_ns", "label", "confidence", "note", "suggested
 
 
 class BadBody(ValueError):
-    """A request body that cannot be used, with the reason."""
+    """A request body that cannot be used, with the reason: one printable line, in which the
+    body's own text is quoted only as far as it is printable (the rest shows as "?")."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(one_line(message))
 
 
 def parse_json(raw: bytes) -> dict[str, Any]:
     try:
         body = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        raise BadBody(f"the body is not UTF-8 text (byte {exc.start})") from None
+    except RecursionError:
+        raise BadBody("the body is not JSON this server reads: it is nested too deeply") from None
+    except ValueError as exc:  # JSONDecodeError, and an integer of more digits than Python converts
         raise BadBody(f"the body is not JSON: {exc}") from None
     if not isinstance(body, dict):
         raise BadBody(f"the body must be a JSON object, not {type(body).__name__}")

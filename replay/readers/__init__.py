@@ -29,10 +29,43 @@ __all__ = [
 ]
 
 _SQLITE = b"SQLite format 3\x00"
+_MCAP = b"\x89MCAP"
+_ROS1 = b"#ROSBAG V2.0"
+_PARQUET = b"PAR1"
+#: what a file's name promises, and what its first bytes must then be
+_BY_NAME = {
+    ".bag": ("ros1", "not a ROS1 bag: it does not start with #ROSBAG V2.0"),
+    ".mcap": ("mcap", "not an MCAP file: it does not start with the MCAP magic bytes (0x89 MCAP)"),
+    ".db3": ("ros2", "not an sqlite3 database: it does not start with 'SQLite format 3'"),
+    ".parquet": ("parquet", "not a Parquet file: it does not start with PAR1"),
+    ".pq": ("parquet", "not a Parquet file: it does not start with PAR1"),
+}
+_SNIFF = 65536  # bytes read to tell text from binary
+#: bytes that do not occur in a text table: C0 controls other than tab, line feed, vertical
+#: tab, form feed, carriage return, and DEL
+_CONTROL = bytes([*range(0, 9), *range(14, 32), 127])
+
+
+def _binary_byte(sample: bytes) -> int | None:
+    """The offset of the first byte that marks ``sample`` as binary, or None for text.
+
+    A NUL anywhere is binary; other control bytes are binary when more than one in a thousand
+    are (one flipped bit in a text table leaves it a damaged table, which the CSV reader places
+    at its row)."""
+    bad = len(sample) - len(sample.translate(None, _CONTROL))
+    if bad and (b"\x00" in sample or bad > len(sample) // 1000):
+        return min(i for i in (sample.find(bytes([c])) for c in _CONTROL) if i >= 0)
+    return None
 
 
 def detect_format(path: str | Path) -> str:
-    """``mcap``, ``ros1``, ``ros2`` (a bag directory), ``parquet`` or ``csv``, from the content."""
+    """``mcap``, ``ros1``, ``ros2`` (a bag directory), ``parquet`` or ``csv``, from the content.
+
+    The first bytes decide: a file that starts with a format's magic bytes is that format,
+    whatever its name. A file that starts with none of them is refused with the error of the
+    format its name promises (``.bag``, ``.mcap``, ``.db3``, ``.parquet``), and a binary one
+    with no such name is refused as no known format: only text is ever read as CSV.
+    """
     p = Path(path)
     if not p.exists():
         raise LogReadError(p, "", "no such file or directory")
@@ -42,28 +75,36 @@ def detect_format(path: str | Path) -> str:
         return "ros2"
     try:
         with open(p, "rb") as f:
-            head = f.read(16)
+            sample = f.read(_SNIFF)
     except OSError as exc:
         raise LogReadError(p, "", exc.strerror or str(exc)) from None
+    head = sample[:16]
     if not head:
         raise LogReadError(p, "byte 0", "the file is empty")
-    if head.startswith(b"\x89MCAP"):
+    if head.startswith(_MCAP):
         return "mcap"
-    if head.startswith(b"#ROSBAG V2.0"):
+    if head.startswith(_ROS1):
         return "ros1"
-    if head.startswith(b"#ROSBAG"):
-        raise LogReadError(
-            p, "byte 0", f"ROS1 bag version {head[8:11].decode(errors='replace')} is not supported"
-        )
-    if head.startswith(b"PAR1"):
+    if head.startswith(b"#ROSBAG V"):
+        version = head[9:12]
+        shown = f" {version.decode()}" if version.replace(b".", b"").isdigit() else ""
+        raise LogReadError(p, "byte 0", f"ROS1 bag version{shown} is not supported (2.0 is)")
+    if head.startswith(_PARQUET):
         return "parquet"
     if head.startswith(_SQLITE):
         if (p.parent / "metadata.yaml").is_file():
             return "ros2"
         raise LogReadError(p, "", "an sqlite3 file without the metadata.yaml of a ROS2 bag beside it")
-    if b"\x00" in head:
+    promised = _BY_NAME.get(p.suffix.lower())
+    if promised is not None:
+        raise LogReadError(p, "byte 0", promised[1])
+    at = _binary_byte(sample)
+    if at is not None:
         raise LogReadError(
-            p, "byte 0", "not a log format hrc-replay knows (MCAP, ROS1/ROS2 bag, CSV, Parquet)"
+            p,
+            f"byte {at}",
+            "a binary file, not a text table, and not a log format hrc-replay knows "
+            "(MCAP, ROS1/ROS2 bag, CSV, Parquet)",
         )
     return "csv"
 

@@ -11,10 +11,12 @@ never re-ordered or dropped.
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
+from rosbags.serde import SerdeError
 
 from ..log import Event, Log, Segment, Stream
 from . import mapping as m
@@ -24,6 +26,20 @@ from .generic import flatten_messages
 from .label_topic import LABEL_TOPIC, LabelMessages
 from .mapping_spec import MappingSpec, StreamRule
 from .raw import Connection, RawBatch, RawLog
+
+#: what decoding a damaged payload raises (rosbags' deserialisers, numpy, json): the payload is
+#: then ``Damaged``, never a crash of the reader
+_UNDECODABLE = (
+    SerdeError,
+    ValueError,
+    IndexError,
+    KeyError,
+    AssertionError,
+    TypeError,
+    OverflowError,
+    struct.error,
+    RecursionError,
+)
 
 #: The topic our writers use for what ROS messages cannot carry (stream names, units, events...).
 META_TOPIC = "/hrc_replay/log"
@@ -140,7 +156,7 @@ class Assembler:
             return flatten_messages(msgs)
         except PayloadError as exc:
             raise Damaged(f"topic {conn.topic}", f"{exc} cannot be decoded as {conn.msgtype}") from None
-        except (ValueError, IndexError, KeyError, AssertionError, UnicodeDecodeError) as exc:
+        except _UNDECODABLE as exc:
             raise Damaged(f"topic {conn.topic}", f"cannot decode a {conn.msgtype} message: {exc}") from None
 
     # -- mapping ----------------------------------------------------------------------
@@ -271,7 +287,7 @@ class Assembler:
             for text in cols["data"].tolist():
                 try:
                     self.meta_payloads.append(json.loads(text))
-                except json.JSONDecodeError:
+                except (ValueError, RecursionError):  # JSONDecodeError is a ValueError
                     self.warn_once("meta", f"{META_TOPIC}: a message is not valid JSON and was ignored")
 
     # -- the result -------------------------------------------------------------------
@@ -281,10 +297,17 @@ class Assembler:
         events = list(self.events)
         segments: list[Segment] = []
         for payload in self.meta_payloads:
-            meta.update(payload.get("metadata", {}))
-            described.update(payload.get("streams", {}))
-            events += [Event.from_json(e) for e in payload.get("events", [])]
-            segments += [Segment.from_json(s) for s in payload.get("segments", [])]
+            try:  # our writer's description of the log; a damaged one is ignored, with a warning
+                parts = _meta_parts(payload)
+            except (*_UNDECODABLE, AttributeError) as exc:
+                self.warn_once(
+                    "meta-bad", f"{META_TOPIC}: a message is not a log description ({exc}); ignored"
+                )
+                continue
+            meta.update(parts[0])
+            described.update(parts[1])
+            events += parts[2]
+            segments += parts[3]
         segments += self.labels.segments()
         streams = []
         for name in sorted(self.accs):
@@ -295,29 +318,39 @@ class Assembler:
             d = described.get(name)
             if d is not None:
                 # our own writer said what ROS types cannot: the original names and units
-                stream = Stream(
-                    d.get("name", name),
-                    stream.t_ns,
-                    stream.values,
-                    tuple(d["columns"]),
-                    tuple(d["units"]),
-                    d.get("frame", stream.frame),
-                )
-            streams.append(stream)
-        for name, d in described.items():
-            if d.get("name", name) not in {s.name for s in streams}:
-                # a stream with no samples has no messages, only its description
-                k = len(d["columns"])
-                streams.append(
-                    Stream(
+                try:
+                    stream = Stream(
                         d.get("name", name),
-                        np.empty(0, np.int64),
-                        np.empty((0, k)),
+                        stream.t_ns,
+                        stream.values,
                         tuple(d["columns"]),
                         tuple(d["units"]),
-                        d.get("frame", ""),
+                        d.get("frame", stream.frame),
                     )
-                )
+                except (*_UNDECODABLE, AttributeError) as exc:
+                    self.warn_once(
+                        f"desc:{name}", f"{META_TOPIC}: the description of {name} does not fit ({exc})"
+                    )
+            streams.append(stream)
+        names = {s.name for s in streams}
+        for name, d in described.items():
+            try:
+                if d.get("name", name) not in names:
+                    # a stream with no samples has no messages, only its description
+                    k = len(d["columns"])
+                    streams.append(
+                        Stream(
+                            d.get("name", name),
+                            np.empty(0, np.int64),
+                            np.empty((0, k)),
+                            tuple(d["columns"]),
+                            tuple(d["units"]),
+                            d.get("frame", ""),
+                        )
+                    )
+                    names.add(streams[-1].name)
+            except (*_UNDECODABLE, AttributeError) as exc:
+                self.warn_once(f"desc:{name}", f"{META_TOPIC}: the description of {name} is damaged ({exc})")
         # the container reader may have added warnings (salvage) while the batches were read
         warnings = list(dict.fromkeys(list(self.raw.warnings) + self.warnings + self.labels.warnings))
         if not self.meta_payloads:
@@ -375,6 +408,15 @@ class Assembler:
                     f"{name}: {gaps.size} gaps longer than 10x the median period; the first, "
                     f"{dt[g] / 1e9:.3f} s, after sample {g}"
                 )
+
+
+def _meta_parts(payload: dict) -> tuple[dict, dict, list[Event], list[Segment]]:
+    """(metadata, stream descriptions, events, segments) of one message of the meta topic."""
+    meta = dict(payload.get("metadata", {}))
+    described = {str(k): dict(v) for k, v in dict(payload.get("streams", {})).items()}
+    events = [Event.from_json(e) for e in payload.get("events", [])]
+    segments = [Segment.from_json(s) for s in payload.get("segments", [])]
+    return meta, described, events, segments
 
 
 def assemble(

@@ -44,6 +44,8 @@ class TypeCollector:
             return
         try:
             types = _parse(text, name, fmt)
+        except MemoryError:
+            raise
         except Exception as exc:  # rosbags raises several parser error types
             self.warnings.append(f"the definition of {msgtype} in the file cannot be parsed: {exc}")
             return
@@ -52,6 +54,10 @@ class TypeCollector:
             self.store.register(new)
         except TypesysError as exc:
             self.warnings.append(f"the definition of {msgtype} in the file conflicts: {exc}")
+        except MemoryError:
+            raise
+        except Exception as exc:  # rosbags compiles each type: a damaged name fails there
+            self.warnings.append(f"the definition of {msgtype} in the file cannot be used: {exc}")
 
     def finish(self, needed: set[str]) -> Typestore:
         """Fill in, from rosbags' store, every needed type and dependency the file lacks."""

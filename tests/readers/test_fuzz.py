@@ -1,0 +1,305 @@
+"""No input crashes a reader: a short seeded fuzz campaign, format checks by content and name,
+and every input a longer campaign recorded (``tests/readers/fuzz_regressions/``) replayed.
+
+The campaign is ``replay.testing.fuzz`` (``make fuzz`` runs a long one). An input passes when it
+gives a ``Log`` or a one-line ``LogReadError`` naming the file, with none of its raw bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from replay.readers import LogReadError, detect_format, load_mapping, open_log
+from replay.testing import fuzz
+
+#: inputs per reader in the CI campaign (10 readers: 5,000 inputs, about 1.5 min on 2 cores)
+CI_INPUTS = 500
+CI_SEED = 20261216
+REGRESSIONS = Path(__file__).parent / "fuzz_regressions"
+
+#: files whose fixes belong to other engineers: a failure raised there is reported, not failed on
+ELSEWHERE = (
+    "replay/readers/mcap.py",
+    "replay/readers/rosbag1.py",
+    "replay/readers/tabular.py",
+    "replay/readers/table_layout.py",
+    "replay/labeling/store.py",
+    "replay/log.py",
+)
+
+
+def _elsewhere(entry: dict) -> bool:
+    where = entry.get("where") or entry.get("owner") or ""  # a hang has no "where"
+    return any(where.startswith(f) for f in ELSEWHERE)
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("fuzz-corpus")
+    fuzz.make_corpus(folder)
+    return folder
+
+
+# --------------------------------------------------------------------------- the harness itself
+
+
+def test_mutations_are_deterministic_and_change_the_input():
+    data = bytes(range(256)) * 8
+    a = [fuzz.mutate(data, random.Random(f"1:x:{i}")) for i in range(50)]
+    b = [fuzz.mutate(data, random.Random(f"1:x:{i}")) for i in range(50)]
+    assert a == b
+    assert sum(m != data for m in a) >= 45
+    assert len({len(m) for m in a}) > 5  # truncations, insertions and deletions change the length
+
+
+def test_classify_rules(tmp_path):
+    t = fuzz.targets(tmp_path)["csv"]
+    p = tmp_path / "x.csv"
+    assert fuzz.classify(t, p, None)[0] == fuzz.OK
+    assert fuzz.classify(t, p, LogReadError(p, "row 2", "not a number"))[0] == fuzz.HANDLED
+    assert fuzz.classify(t, p, KeyError("x"))[0] == fuzz.UNHANDLED
+    assert fuzz.classify(t, p, MemoryError())[0] == fuzz.UNHANDLED
+    err = LogReadError(p, "", "x")
+    err.args = (f"{p}: a\nb",)  # what a library's message made of it before errors.one_line
+    assert fuzz.classify(t, p, err)[0] == fuzz.UNHANDLED
+    assert fuzz.classify(t, p, LogReadError("/elsewhere/y.csv", "", "x"))[0] == fuzz.UNHANDLED
+
+
+def _sleep(path: Path) -> None:
+    time.sleep(120)
+
+
+def _allocate(path: Path) -> None:
+    bytearray(fuzz.HEADROOM + (1 << 30))  # what a length field of 3 GiB would ask for
+
+
+def test_a_hang_and_a_runaway_allocation_are_failures(tmp_path):
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    # the worker is forked after this: it knows the two extra targets
+    fuzz._TARGETS["sleep"] = fuzz.Target("sleep", _sleep, (LogReadError,))
+    fuzz._TARGETS["allocate"] = fuzz.Target("allocate", _allocate, (LogReadError,))
+    try:
+        with fuzz.Worker(tmp_path / "corpus") as w:
+            res = w.run("sleep", empty, deadline=3)
+            assert res["outcome"] == fuzz.UNHANDLED and "hang" in res["why"]
+            res = w.run("allocate", empty, deadline=30)
+            assert res["outcome"] == fuzz.UNHANDLED and res["exception"].startswith("MemoryError")
+            assert w.run("mapping", empty, deadline=30)["outcome"] == fuzz.OK  # a fresh worker
+    finally:
+        fuzz._TARGETS.clear()
+
+
+# --------------------------------------------------------------------------- the CI campaign
+
+
+@pytest.mark.parametrize("target", fuzz._NAMES)
+def test_ci_campaign_has_no_unhandled_input(target, corpus, tmp_path):
+    rep = fuzz.campaign(CI_INPUTS, CI_SEED, out=tmp_path / "found", names=[target], corpus=corpus)
+    counts = rep.counts[target]
+    assert sum(counts.values()) == CI_INPUTS
+    assert counts[fuzz.OK] + counts[fuzz.HANDLED] > 0
+    ours = [u for u in rep.unhandled if not _elsewhere(u)]
+    assert not ours, json.dumps(ours[:5], indent=1)
+    if rep.unhandled:  # only in files other engineers own: recorded for them (see the report)
+        first = rep.unhandled[0]
+        pytest.xfail(
+            f"{len(rep.unhandled)} unhandled in files owned elsewhere, first {first['exception'][:120]} "
+            f"at {first['where']}"
+        )
+
+
+# --------------------------------------------------------------------------- format by content and name
+
+_GARBAGE = bytes(random.Random(16).randbytes(4096))
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [
+        ("x.bag", "not a ROS1 bag: it does not start with #ROSBAG V2.0"),
+        ("x.mcap", "not an MCAP file"),
+        ("x.db3", "not an sqlite3 database"),
+        ("x.parquet", "not a Parquet file"),
+        ("x.csv", "a binary file, not a text table"),
+        ("x", "a binary file, not a text table"),
+    ],
+)
+def test_a_name_that_promises_a_format_is_held_to_it(tmp_path, name, expected):
+    p = tmp_path / name
+    p.write_bytes(_GARBAGE)
+    with pytest.raises(LogReadError) as err:
+        open_log(p)
+    msg = str(err.value)
+    assert expected in msg
+    assert "CSV" not in msg.split(":", 2)[-1].replace("CSV, Parquet", "")  # never a CSV parse error
+    assert "\n" not in msg and msg.isprintable() and "\\x" not in msg and str(p) in msg
+
+
+def test_a_text_table_named_bag_is_not_read_as_csv(tmp_path):
+    p = tmp_path / "t.bag"
+    p.write_text("time,Fx\n0.0,1.0\n")
+    with pytest.raises(LogReadError, match="not a ROS1 bag"):
+        detect_format(p)
+
+
+def test_content_wins_over_the_name(tmp_path):
+    src = Path(__file__).parents[2] / "fixtures" / "comanip_short.mcap"
+    p = tmp_path / "really_mcap.bag"
+    p.write_bytes(src.read_bytes())
+    assert detect_format(p) == "mcap"
+    assert open_log(p).streams
+
+
+def test_a_few_stray_control_bytes_leave_a_table_a_table(tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_bytes(b"time,Fx\n" + b"".join(b"%d.0,1.0\n" % i for i in range(2000)) + b"\x05")
+    assert detect_format(p) == "csv"
+
+
+def test_unsupported_ros1_version_echoes_no_bytes(tmp_path):
+    p = tmp_path / "old.bag"
+    p.write_bytes(b"#ROSBAG V\xff\xfe\x00\n" + _GARBAGE)
+    with pytest.raises(LogReadError) as err:
+        detect_format(p)
+    assert "not supported" in str(err.value) and str(err.value).isprintable()
+
+
+# --------------------------------------------------------------------------- ROS2 metadata and storage
+
+
+def _bag(tmp_path: Path, corpus: Path, kind: str = "sqlite3") -> Path:
+    import shutil
+
+    dst = tmp_path / f"bag_{kind}"
+    shutil.copytree(corpus / f"synthetic_ros2_{kind}", dst)
+    return dst
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (b"rosbag2_bagfile_information:\n  version: 9\n\xff\xfe", "not UTF-8 text"),
+        (b"rosbag2_bagfile_information: [\n  version: 9\n", "not valid YAML"),
+        (b"- 1\n- 2\n", "no rosbag2_bagfile_information"),
+        (b"rosbag2_bagfile_information:\n  version: [9]\n", "version"),
+    ],
+)
+def test_a_damaged_metadata_yaml_is_one_line(tmp_path, corpus, text, expected):
+    bag = _bag(tmp_path, corpus)
+    (bag / "metadata.yaml").write_bytes(text)
+    with pytest.raises(LogReadError) as err:
+        open_log(bag)
+    msg = str(err.value)
+    assert expected in msg and "\n" not in msg and "metadata.yaml" in msg
+
+
+def test_a_metadata_entry_of_the_wrong_shape_is_named(tmp_path, corpus):
+    bag = _bag(tmp_path, corpus)
+    meta = bag / "metadata.yaml"
+    text = meta.read_text().replace("topic_metadata:", "topic_metadatum:", 1)
+    meta.write_text(text)
+    with pytest.raises(LogReadError, match=r"topics_with_message_count\[0\]: has no topic_metadata"):
+        open_log(bag)
+
+
+def test_a_damaged_sqlite_file_is_a_log_read_error(tmp_path, corpus):
+    bag = _bag(tmp_path, corpus)
+    db = next(bag.glob("*.db3"))
+    data = bytearray(db.read_bytes())
+    data[100:4096] = b"\xff" * (4096 - 100)  # the schema page
+    db.write_bytes(bytes(data))
+    for salvage in (False, True):
+        try:
+            open_log(bag, salvage=salvage)
+        except LogReadError as exc:
+            assert "\n" not in str(exc)
+
+
+# --------------------------------------------------------------------------- recorded inputs
+
+
+def _regressions() -> list:
+    cases = []
+    for info_path in sorted(REGRESSIONS.glob("*/*.case.json")):
+        info = json.loads(info_path.read_text())
+        marks = []
+        if _elsewhere(info) and not info.get("fixed"):  # "fixed": passes now, asserted
+            marks.append(
+                pytest.mark.xfail(
+                    strict=False,
+                    reason=f"{info.get('exception', '')[:100]} at {info.get('where')}: "
+                    f"a fix for the owner of {(info.get('where') or info.get('owner', '')).split(':')[0]}",
+                )
+            )
+        cases.append(pytest.param(info_path, id=f"{info['target']}/{info_path.stem}", marks=marks))
+    return cases
+
+
+@pytest.fixture(scope="module")
+def worker(tmp_path_factory):
+    with fuzz.Worker(tmp_path_factory.mktemp("fuzz-worker-corpus")) as w:
+        yield w
+
+
+@pytest.mark.parametrize("info_path", _regressions())
+def test_recorded_input(info_path: Path, worker):
+    info = json.loads(info_path.read_text())
+    res = worker.run(info["target"], info_path.parent / info["input"], deadline=60)
+    assert res["outcome"] != fuzz.UNHANDLED, res
+
+
+# --------------------------------------------------------------------------- mapping values of any type
+
+
+def _toml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return "{" + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + "}"
+
+
+_KEYS = ["name", "topic", "columns", "units", "scale", "time", "field", "frame", "clock_offset_s"]
+_TABLE_KEYS = ["time_column", "time_unit", "rate_hz"]
+_scalar = st.one_of(
+    st.booleans(), st.integers(), st.floats(allow_nan=False, allow_infinity=False), st.text(max_size=6)
+)
+_value = st.recursive(
+    _scalar,
+    lambda c: st.one_of(
+        st.lists(c, max_size=3), st.dictionaries(st.sampled_from(_KEYS + _TABLE_KEYS), c, max_size=3)
+    ),
+    max_leaves=8,
+)
+_mapping = st.fixed_dictionaries(
+    {},
+    optional={
+        "time": st.one_of(_value, st.sampled_from(["header", "log"])),
+        "clock_offset_s": _value,
+        "stream": st.one_of(_value, st.lists(st.dictionaries(st.sampled_from(_KEYS), _value, max_size=5))),
+        "table": st.one_of(_value, st.dictionaries(st.sampled_from(_TABLE_KEYS), _value, max_size=3)),
+    },
+)
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=list(HealthCheck))
+@given(_mapping)
+def test_a_mapping_with_values_of_any_type_is_read_or_refused_in_one_line(tmp_path_factory, doc):
+    p = tmp_path_factory.mktemp("mapping") / "m.toml"
+    p.write_text("\n".join(f"{k} = {_toml(v)}" for k, v in doc.items()) + "\n")
+    try:
+        load_mapping(p)
+    except LogReadError as exc:
+        assert "\n" not in str(exc) and str(p) in str(exc)
