@@ -157,12 +157,30 @@ class Segment:
 
     @staticmethod
     def from_json(d: Mapping[str, Any]) -> Segment:
+        """A segment from its JSON form; anything else is a ``ValueError`` saying which field."""
+        if not isinstance(d, Mapping):
+            raise ValueError(f"a label segment is a JSON object, not {type(d).__name__}")
+        try:
+            start, end = d["start_ns"], d["end_ns"]
+            label = d["label"]
+        except KeyError as exc:
+            raise ValueError(f"a label segment needs {exc.args[0]!r}") from None
+        for key, value in (("start_ns", start), ("end_ns", end)):
+            if isinstance(value, bool) or not isinstance(value, int | float) or value != value:
+                raise ValueError(f"a label segment's {key} is a number of ns, not {value!r:.40}")
+            if isinstance(value, float) and not abs(value) < 2**63:
+                raise ValueError(f"a label segment's {key} is out of range: {value!r:.40}")
+        confidence = d.get("confidence")
+        if confidence is not None and (
+            isinstance(confidence, bool) or not isinstance(confidence, int | float)
+        ):
+            raise ValueError(f"a label segment's confidence is a number, not {confidence!r:.40}")
         return Segment(
-            int(d["start_ns"]),
-            int(d["end_ns"]),
-            str(d["label"]),
+            int(start),
+            int(end),
+            str(label),
             str(d.get("annotator", "")),
-            None if d.get("confidence") is None else float(d["confidence"]),
+            None if confidence is None else float(confidence),
             str(d.get("note", "")),
         )
 

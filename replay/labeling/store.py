@@ -21,6 +21,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from ..atomic import write_atomic
 from ..log import Segment
@@ -58,19 +59,42 @@ class LabelDoc:
         }
 
     @staticmethod
-    def from_json(d: dict, where: str = "") -> LabelDoc:
-        if d.get("format") != FORMAT:
-            raise ValueError(f"{where}: not a label file (format {d.get('format')!r})")
-        segs = tuple(Segment.from_json(s) for s in d["segments"])
-        return LabelDoc(
-            d["log_id"],
-            d["annotator"],
-            segs,
-            int(d["version"]),
-            d.get("label_set", ""),
-            d.get("note", ""),
-            tuple(d.get("suggested", ())),
-        )
+    def from_json(d: Any, where: str = "") -> LabelDoc:
+        """A label document from its JSON form; anything else is a one-line ``ValueError`` naming
+        ``where`` (the file) and the field."""
+        if not isinstance(d, dict) or d.get("format") != FORMAT:
+            got = str(d.get("format")) if isinstance(d, dict) else f"a JSON {type(d).__name__}"
+            shown = f"format {got[:40]!r}" if got.isprintable() and got.isascii() else "another format"
+            raise ValueError(f"{where}: not a label file ({shown})")
+        try:
+            segments = d["segments"]
+            if not isinstance(segments, list):
+                raise ValueError("'segments' is not a list")
+            segs = []
+            for i, s in enumerate(segments):
+                try:
+                    segs.append(Segment.from_json(s))
+                except ValueError as exc:
+                    raise ValueError(f"segment {i}: {exc}") from None
+            version = d["version"]
+            if isinstance(version, bool) or not isinstance(version, int):
+                raise ValueError(f"'version' is an integer, not {str(version)[:40]!r}")
+            suggested = d.get("suggested", ())
+            if not isinstance(suggested, list | tuple) or len(suggested) not in (0, len(segs)):
+                raise ValueError("'suggested' is a list of flags, one per segment")
+            return LabelDoc(
+                str(d["log_id"]),
+                str(d["annotator"]),
+                tuple(segs),
+                version,
+                str(d.get("label_set", "")),
+                str(d.get("note", "")),
+                tuple(bool(f) for f in suggested),
+            )
+        except KeyError as exc:
+            raise ValueError(f"{where}: a label file needs {exc.args[0]!r}") from None
+        except ValueError as exc:
+            raise ValueError(f"{where}: {' '.join(str(exc).split())}") from None
 
 
 def _name(kind: str, value: str) -> str:
@@ -104,7 +128,13 @@ class LabelStore:
         current, _ = self._paths(log_id, annotator)
         if not current.is_file():
             return LabelDoc(log_id, annotator)
-        return LabelDoc.from_json(json.loads(current.read_text(encoding="utf-8")), str(current))
+        try:
+            data = json.loads(current.read_text(encoding="utf-8"))
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{current}: a damaged label file: byte {exc.start} is not UTF-8") from None
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{current}: a damaged label file: line {exc.lineno}: {exc.msg}") from None
+        return LabelDoc.from_json(data, str(current))
 
     def annotators(self, log_id: str) -> list[str]:
         folder = self.root / _name("log id", log_id)

@@ -126,7 +126,7 @@ import re
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
-from decimal import ROUND_HALF_EVEN, Context, Decimal, InvalidOperation
+from decimal import ROUND_HALF_EVEN, Context, Decimal, DecimalException
 from pathlib import Path
 from typing import Any
 
@@ -431,6 +431,10 @@ def _open_parquet(p: Path, path: str | Path) -> pq.ParquetFile:
         return pq.ParquetFile(p)
     except (pa.ArrowException, OSError) as exc:
         raise LogReadError(path, _parquet_place(exc, "footer"), f"damaged Parquet file: {exc}") from None
+    except UnicodeDecodeError as exc:  # a damaged schema's names or metadata
+        raise LogReadError(
+            path, "footer", f"damaged Parquet file: text that is not UTF-8 ({exc.reason})"
+        ) from None
 
 
 def _parquet_place(exc: Exception, default: str) -> str:
@@ -956,7 +960,7 @@ def _decimal_cells_to_ns(cells: list[str | None], factor: int) -> tuple[np.ndarr
                     rounding=ROUND_HALF_EVEN, context=_DECIMAL
                 )
             )
-        except (InvalidOperation, ValueError, OverflowError):
+        except (DecimalException, ValueError, OverflowError):  # Overflow, InvalidOperation...
             return out, _Bad(i, cell, f"not a time: {cell!r}")
         if not _INT64_MIN <= ns <= _INT64_MAX:
             return out, _Bad(i, cell, _out_of_range(cell))
