@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 TORCH  ?= 2.13.0
 
-.PHONY: demo test bench lint docs fixtures clean fuzz
+.PHONY: demo test bench lint docs reports fixtures clean fuzz
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
@@ -48,6 +48,10 @@ lint: $(STAMP)
 # gone from the code) fails it; offline, into site/. NO_MKDOCS_2_WARNING quiets Material's banner.
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+
+# each study's reference report (reports/<study>/, reports/README.md): several minutes
+reports: $(STAMP)
+	$(PY) reports/build.py
 
 fixtures: $(STAMP)
 	$(PY) -m replay.testing.synthetic fixtures

@@ -121,10 +121,14 @@ def run_study(
     workers: int = 2,
     scheduler: str | None = None,
     progress: bool = True,
+    retrain: bool = False,
 ) -> tuple[Path, Path]:
     """Run a study's whole design into ``out``: train what it trains, synthesise its trials (fewer
     with ``participants``/``trials``; the report says it was shrunk) or find its logs, compare its
-    pipelines, write the report. Returns the report's two files."""
+    pipelines, write the report. Returns the report's two files.
+
+    A training step may keep what it trained into ``out/train`` before from the same data,
+    configuration and code (the co-transport policies do); ``retrain`` removes ``out/train`` first."""
     from .report.compare import run_comparison
 
     s = get_study(study)
@@ -146,6 +150,10 @@ def run_study(
         from .plugins import load_spec
 
         t = s.training
+        if retrain and (out / "train").is_dir():
+            import shutil
+
+            shutil.rmtree(out / "train")
         tp, tt = shrunk_training((s.participants, s.trials), (t.participants, t.trials), n_p, n_t)
         trained, trained_design = load_spec(s.spec(t.step))(out / "train", tp, tt, progress)
         for pipe, extra in trained.items():

@@ -68,6 +68,12 @@ def compare(
     rate: Annotated[
         float | None, typer.Option(help="Tick rate (Hz); default each log's scenario's control rate.")
     ] = None,
+    retrain: Annotated[
+        bool,
+        typer.Option(
+            "--retrain", help="With --preset/--study: train again, even where an identical training is kept."
+        ),
+    ] = False,
 ) -> None:
     """Every log against every pipeline with the same seeds; metrics, statistics and a report."""
     from ..report import find_logs, run_comparison
@@ -82,7 +88,9 @@ def compare(
     if preset and study:
         raise ValueError("compare takes --preset or --study, not both")
     if preset or study:
-        md, page = run_study(preset or study, out, participants, trials, executor, workers, scheduler)
+        md, page = run_study(
+            preset or study, out, participants, trials, executor, workers, scheduler, retrain=retrain
+        )
     else:
         if not logs or not pipelines:
             raise ValueError("compare needs --logs and --pipelines (or --preset, or --study)")

@@ -165,8 +165,8 @@ def train_policy(
     the first and last ten steps), ``losses``, ``steps``, ``seconds`` (wall clock),
     ``resumed_from`` (a step or None), ``logs``, ``frames``, ``model`` and ``checkpoints``.
 
-    With ``reuse``, a model file ``out`` trained with the same configuration, seed, steps, split and
-    data (the frames' digest) is kept instead of training again (``reused`` is then True): the same
+    With ``reuse``, a model file ``out`` trained by the same package version with the same
+    configuration, seed, steps, split and data (the frames' digest) is kept instead of training again (``reused`` is then True): the same
     training would give the same file, byte for byte.
     """
     import torch
@@ -276,8 +276,11 @@ def _trained_before(
     try:
         d = torch.load(out, map_location="cpu", weights_only=True)
         meta = d["meta"]
+        from ... import __version__
+
         same = (
-            d["config"] == expect["config"]
+            d.get("package_version") == str(__version__)  # the code that trained it
+            and d["config"] == expect["config"]
             and meta.get("seed") == expect["seed"]
             and meta.get("data") == expect["data"]
             and meta.get("steps") == steps
