@@ -141,6 +141,15 @@ class Event:
         return Event(int(d["t_ns"]), str(d["kind"]), dict(d.get("data", {})))
 
 
+def shown(value: Any, width: int = 40) -> str:
+    """A value for an error message: its repr when short and plain ASCII, else only its type, so
+    that no damaged file's bytes are ever echoed."""
+    text = repr(value)
+    if len(text) <= width and text.isascii() and text.isprintable() and "\\x" not in text:
+        return text
+    return f"a {type(value).__name__}"
+
+
 @dataclass(frozen=True)
 class Segment:
     """A labelled interval ``[start_ns, end_ns)`` of a log."""
@@ -167,14 +176,14 @@ class Segment:
             raise ValueError(f"a label segment needs {exc.args[0]!r}") from None
         for key, value in (("start_ns", start), ("end_ns", end)):
             if isinstance(value, bool) or not isinstance(value, int | float) or value != value:
-                raise ValueError(f"a label segment's {key} is a number of ns, not {value!r:.40}")
+                raise ValueError(f"a label segment's {key} is a number of ns, not {shown(value)}")
             if isinstance(value, float) and not abs(value) < 2**63:
-                raise ValueError(f"a label segment's {key} is out of range: {value!r:.40}")
+                raise ValueError(f"a label segment's {key} is out of range: {shown(value)}")
         confidence = d.get("confidence")
         if confidence is not None and (
             isinstance(confidence, bool) or not isinstance(confidence, int | float)
         ):
-            raise ValueError(f"a label segment's confidence is a number, not {confidence!r:.40}")
+            raise ValueError(f"a label segment's confidence is a number, not {shown(confidence)}")
         return Segment(
             int(start),
             int(end),

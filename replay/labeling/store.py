@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ..atomic import write_atomic
-from ..log import Segment
+from ..log import Segment, shown
 
 FORMAT = "hrc-replay/labels"
 _SAFE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
@@ -64,8 +64,7 @@ class LabelDoc:
         ``where`` (the file) and the field."""
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             got = str(d.get("format")) if isinstance(d, dict) else f"a JSON {type(d).__name__}"
-            shown = f"format {got[:40]!r}" if got.isprintable() and got.isascii() else "another format"
-            raise ValueError(f"{where}: not a label file ({shown})")
+            raise ValueError(f"{where}: not a label file (format {shown(got)})")
         try:
             segments = d["segments"]
             if not isinstance(segments, list):
@@ -78,7 +77,7 @@ class LabelDoc:
                     raise ValueError(f"segment {i}: {exc}") from None
             version = d["version"]
             if isinstance(version, bool) or not isinstance(version, int):
-                raise ValueError(f"'version' is an integer, not {str(version)[:40]!r}")
+                raise ValueError(f"'version' is an integer, not {shown(version)}")
             suggested = d.get("suggested", ())
             if not isinstance(suggested, list | tuple) or len(suggested) not in (0, len(segs)):
                 raise ValueError("'suggested' is a list of flags, one per segment")

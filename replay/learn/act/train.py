@@ -166,8 +166,8 @@ def train_policy(
     ``resumed_from`` (a step or None), ``logs``, ``frames``, ``model`` and ``checkpoints``.
 
     With ``reuse``, a model file ``out`` trained by the same package version with the same
-    configuration, seed, steps, split and data (the frames' digest) is kept instead of training again (``reused`` is then True): the same
-    training would give the same file, byte for byte.
+    configuration, seed, steps, split and data (the frames' digest) is kept instead of training
+    again (``reused`` is then True): the same training would give the same file, byte for byte.
     """
     import torch
 
