@@ -34,7 +34,7 @@ REDUCED = {
         "minutes at 5000 on this 2-core machine); every other part of the design is the preset's",
     ),
 }
-KEEP = ("metrics.parquet", "metrics.csv", "design.json", "questionnaire.csv", "scales.toml")
+KEEP = ("metrics.parquet", "design.json", "questionnaire.csv", "scales.toml")  # metrics.csv: the same rows
 KEEP_TRAIN = ("table43.md", "openloop.md", "openloop.json")
 
 
