@@ -528,6 +528,22 @@ def _steal() -> tuple[int, int]:
     return ticks[7], sum(ticks)
 
 
+def bench_jobs(folder: Path, n_jobs: int, rate_hz: float) -> list[Job]:
+    """The sweep benchmarks' jobs: synthetic reaching trials (two per participant) written into
+    ``folder`` × ``nearest-goal`` / ``complementary-goal``, on the step-by-step path."""
+    from .readers.writers import write_mcap
+    from .scenarios import get_scenario
+
+    synthesize = get_scenario("reaching").synthesize  # the baselines' task: our quickest trials
+    folder.mkdir(parents=True, exist_ok=True)
+    logs = []
+    for participant in range(1, -(-n_jobs // 4) + 1):  # two trials each, two pipelines per log
+        for trial in (1, 2):
+            logs.append(folder / f"reaching-p{participant:02d}-t{trial}.mcap")
+            write_mcap(synthesize(participant, trial, seed=0), logs[-1])
+    return plan(logs, ("nearest-goal", "complementary-goal"), [0], rate_hz, vectorised=False)[:n_jobs]
+
+
 def bench_sweep(
     n_jobs: int = 40,
     workers: int = 2,
@@ -550,11 +566,6 @@ def bench_sweep(
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from .readers.writers import write_mcap
-    from .scenarios import get_scenario
-
-    synthesize = get_scenario("reaching").synthesize  # the baselines' task: our quickest trials
-
     spawn = multiprocessing.get_context("spawn")  # as Dask's workers: no fork of a threaded process
     with (
         tempfile.TemporaryDirectory(prefix="replay-bench-") as tmp,
@@ -562,13 +573,7 @@ def bench_sweep(
         local_cluster(workers) as cluster,
     ):
         root = Path(workdir) if workdir is not None else Path(tmp)
-        (root / "logs").mkdir(parents=True, exist_ok=True)
-        logs = []
-        for participant in range(1, -(-n_jobs // 4) + 1):  # two trials each, two pipelines per log
-            for trial in (1, 2):
-                logs.append(root / "logs" / f"reaching-p{participant:02d}-t{trial}.mcap")
-                write_mcap(synthesize(participant, trial, seed=0), logs[-1])
-        jobs = plan(logs, ("nearest-goal", "complementary-goal"), [0], rate_hz, vectorised=False)[:n_jobs]
+        jobs = bench_jobs(root / "logs", n_jobs, rate_hz)
         warm = jobs[: 2 * workers]
         list(pool.map(run_job, warm, [root / "warm"] * len(warm)))  # start, import
         run_sweep(

@@ -286,19 +286,10 @@ def process_cluster_benchmark(
     """The sweep benchmark's jobs on a cluster of separate processes (``dask scheduler`` and
     ``workers`` ``dask worker`` commands, ``replay.testing.cluster``), against serial runs,
     alternating: median times, the speed-up, and whether the files are identical."""
-    from ..batch import SWEEP_FILES, plan, run_sweep
-    from ..readers.writers import write_mcap
-    from ..scenarios import get_scenario
+    from ..batch import SWEEP_FILES, bench_jobs, run_sweep
     from ..testing.cluster import process_cluster
 
-    synthesize = get_scenario("reaching").synthesize
-    (work / "logs").mkdir(parents=True, exist_ok=True)
-    logs = []
-    for participant in range(1, -(-n_jobs // 4) + 1):  # two trials each, two pipelines per log
-        for trial in (1, 2):
-            logs.append(work / "logs" / f"reaching-p{participant:02d}-t{trial}.mcap")
-            write_mcap(synthesize(participant, trial, seed=0), logs[-1])
-    jobs = plan(logs, ("nearest-goal", "complementary-goal"), [0], rate_hz, vectorised=False)[:n_jobs]
+    jobs = bench_jobs(work / "logs", n_jobs, rate_hz)
     times: dict[str, list[float]] = {"serial": [], "cluster": []}
     outputs = set()
     t0 = time.perf_counter()
