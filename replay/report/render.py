@@ -196,18 +196,20 @@ def _md_to_html_table(lines: list[str]) -> str:
 
 
 def recorded_section(summary: dict[str, Any], names: list[str]) -> list[str]:
-    """The metrics no pipeline can change: one table, no per-pipeline figures, and why."""
+    """The metrics with the same value for every pipeline in every trial: one table, no
+    per-pipeline figures, the definitions, and why."""
     out = [
         "",
         "## Recorded, the same for every pipeline",
         "",
-        "In open loop every pipeline replays the same recording: a metric computed from recorded streams "
-        "alone (the person's hand, the recorded robot), or from a part that every pipeline compared here "
-        "shares (the same intent model, say), has the same value for every pipeline in every trial. These "
-        "describe the logs, not a difference between the pipelines, and are shown once.",
+        "These metrics have the same value for every pipeline in every trial, so no figure or test could "
+        "show a difference. In open loop every pipeline replays the same recording: a metric computed "
+        "from recorded streams alone (the person's hand, the recorded robot), or from a part that every "
+        "pipeline compared here shares (the same intent model, say), cannot differ. They describe the "
+        "logs and are shown once.",
         "",
-        "| metric | unit | n | mean | SEM | 95 % CI | definition |",
-        "|---|---|---|---|---|---|---|",
+        "| metric | unit | n | mean | SEM | 95 % CI |",
+        "|---|---|---|---|---|---|",
     ]
     for name in names:
         info = summary["metrics"].get(name)
@@ -216,8 +218,11 @@ def recorded_section(summary: dict[str, Any], names: list[str]) -> list[str]:
         c = info["cells"][0]
         out.append(
             f"| {name} | {info.get('unit', '')} | {c['n']} | {_fmt(c['mean'])} | {_fmt(c['sem'])} "
-            f"| [{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}] | {info.get('definition', '')} |"
+            f"| [{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}] |"
         )
+    chosen = {"metrics": {n: summary["metrics"][n] for n in names if n in summary["metrics"]}}
+    for fam in sorted({i.get("family", "") for i in chosen["metrics"].values()}):
+        out += ["", *definitions(chosen, fam)]
     return out
 
 

@@ -302,7 +302,7 @@ _STREAM = '{"name": "a", "rows": 1, "columns": ["x"], "units": [""], "frame": ""
         (
             b'{"layout": "hrc-replay/long", "version": 1, "streams": [%s], "metadata": {}, "events": [],'
             b' "segments": [{"a": 1}]}' % _STREAM.encode(),
-            "no key 'start_ns'",
+            "a label segment needs 'start_ns'",
         ),
     ],
 )
