@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ...log import Log
+from ..cache import source_digest
 from .config import PolicyConfig
 from .data import Normaliser, PolicyDataset, frames_from_log, source_name
 
@@ -165,8 +166,9 @@ def train_policy(
     the first and last ten steps), ``losses``, ``steps``, ``seconds`` (wall clock),
     ``resumed_from`` (a step or None), ``logs``, ``frames``, ``model`` and ``checkpoints``.
 
-    With ``reuse``, a model file ``out`` trained by the same package version with the same
-    configuration, seed, steps, split and data (the frames' digest) is kept instead of training
+    With ``reuse``, a model file ``out`` trained by the same code (package version and the sha256 of
+    ``replay.learn.act``'s sources) with the same configuration, seed, steps, split and data (the
+    frames' digest) is kept instead of training
     again (``reused`` is then True): the same training would give the same file, byte for byte.
     """
     import torch
@@ -185,8 +187,9 @@ def train_policy(
     ds = _dataset(pairs, cfg)
     folder = checkpoint_dir(out)
     expect = {"config": cfg.to_json(), "seed": int(seed), "data": _digest(ds)}
+    code = source_digest("replay.learn.act")  # the code that trains: changed code trains again
     if reuse:
-        kept = _trained_before(out, expect, steps, split, len(ds))
+        kept = _trained_before(out, expect, steps, split, len(ds), code)
         if kept is not None:
             return {**kept, "seconds": time.perf_counter() - t0, "logs": len(pairs), "model": str(out)}
     with deterministic(seed, threads):
@@ -246,6 +249,7 @@ def train_policy(
             "logs": [str(log.metadata.get("log_id") or Path(name).name) for log, name in pairs],
             "frames": len(ds),
             "data": expect["data"],  # the frames' digest: a later run with reuse knows its data
+            "code": code,
             "first_loss": float(np.mean(head)),
             "last_loss": float(np.mean(tail)),
             "loss_curve": _curve(losses),
@@ -266,7 +270,7 @@ def train_policy(
 
 
 def _trained_before(
-    out: Path, expect: dict[str, Any], steps: int, split: str | None, frames: int
+    out: Path, expect: dict[str, Any], steps: int, split: str | None, frames: int, code: str
 ) -> dict[str, Any] | None:
     """What ``train_policy`` returns, from a model file at ``out`` made by the same training, or None."""
     import torch
@@ -283,6 +287,7 @@ def _trained_before(
             and d["config"] == expect["config"]
             and meta.get("seed") == expect["seed"]
             and meta.get("data") == expect["data"]
+            and meta.get("code") == code
             and meta.get("steps") == steps
             and meta.get("split") == (split or "all")
         )

@@ -1,6 +1,9 @@
 """The co-manipulation study's training step: synthesise the training trials, train the pattern
 classifiers, hand the models to the study's pipelines.
 
+A model made before into the same folder by the same training (the trials' bytes, the code
+that trains, the package version: ``trained.json``) is kept.
+
 A step (``replay.study.TrainingStep``) takes ``(out_dir, participants, trials, progress)`` and
 returns the parameters to pass to the study's pipelines (the trained models' paths) and what the
 design should record. Everything it writes lies under ``out_dir`` (the study's ``train/`` folder),
@@ -20,20 +23,40 @@ def train_comanipulation(
     (Tr-S1…Tr-S16 in turn), their 0.16 s feature windows labelled by the ground truth, then the
     Random Forest and the rules (the quick grid: one configuration each, three cross-validations;
     ``replay train --grid full`` runs the study's whole grid on the same table)."""
-    from replay.atomic import atomic_path
+    import json
+
+    from replay import __version__
+    from replay.atomic import atomic_path, write_text_atomic
+    from replay.learn.cache import file_digest, source_digest
     from replay.learn.train import table_from_logs, train_models
     from replay.study_run import write_trials
 
     paths = write_trials("comanipulation", participants, trials, out / "logs", "training")
+    params = {
+        "comanip-ml": {"model": str((out / "models" / "rf.skops").resolve())},
+        "comanip-rb": {"rules": str((out / "models" / "rules.json").resolve())},
+    }
+    # what the models depend on: the trials' bytes, the code that trains, the package version
+    key = {
+        "data": file_digest(paths),
+        "code": source_digest("replay.learn", "replay.features", __name__),
+        "version": str(__version__),
+    }
+    kept = out / "trained.json"
+    if kept.is_file() and all((out / "models" / f).is_file() for f in ("rf.skops", "rules.json")):
+        try:
+            before = json.loads(kept.read_text())
+        except ValueError:
+            before = {}
+        if before.get("key") == key:  # the same training would make the same files: kept
+            if progress:
+                print("co-manipulation classifiers: kept from an identical earlier training", flush=True)
+            return params, before["design"]
     table = table_from_logs(paths)
     with atomic_path(out / "features.parquet") as tmp:
         table.to_parquet(tmp, index=False)
     say = (lambda msg: print(msg, flush=True)) if progress else None
     result = train_models(table, models=("rf", "rules"), grid="quick", out=out, progress=say)
-    params = {
-        "comanip-ml": {"model": str((out / "models" / "rf.skops").resolve())},
-        "comanip-rb": {"rules": str((out / "models" / "rules.json").resolve())},
-    }
     best = {fam: info["accuracy"] for fam, info in result["summary"]["families"].items()}
     design = {
         "training": {
@@ -48,4 +71,6 @@ def train_comanipulation(
         # shown in the report, from the file the training wrote (relative to the comparison's folder)
         "sections": [{"title": "Training: the interaction-pattern classifiers", "file": "train/table43.md"}],
     }
+    # written last: with it the models count as made by this training (a killed run trains again)
+    write_text_atomic(kept, json.dumps({"key": key, "design": design}, indent=2, sort_keys=True) + "\n")
     return params, design
