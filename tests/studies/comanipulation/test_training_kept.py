@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from replay.studies.comanipulation.training import train_comanipulation
 
 
+# a design this small leaves a class out of some cross-validation folds: their per-class mean is empty
+@pytest.mark.filterwarnings("ignore:Mean of empty slice:RuntimeWarning")
 def test_a_second_identical_training_keeps_the_models_and_a_changed_one_trains_again(tmp_path):
     params, design = train_comanipulation(tmp_path, 2, 4, progress=False)
     models = tmp_path / "models"
