@@ -28,23 +28,14 @@ import pandas as pd
 
 from . import __version__
 from .atomic import write_atomic
-from .run import Run, RunConfig, sha256_file
+from .plugins import as_given
+from .run import Run, RunConfig, sha256_file, size_bytes
 
 ROWS = "rows.json"
 # job columns lead the combined table; the evaluate rows' columns follow, in first-seen order
 JOB_COLUMNS = ("job", "log", "pipeline", "params", "seed", "rate_hz", "status", "error")
 SWEEP_FILES = ("results.parquet", "results.csv", "sweep.json")
 Evaluate = Callable[[Run], "list[dict] | dict"]
-
-
-def _as_given(spec: str) -> str:
-    """A resolved spec as a user would write it, machine-independent: a file by its name only."""
-    from .plugins import is_spec
-
-    if not is_spec(spec):  # a name, a dotted module, or a plugin file loaded whole
-        return Path(spec).name if spec.endswith(".py") else spec
-    target, _, attr = spec.rpartition(":")
-    return f"{Path(target).name}:{attr}" if target.endswith(".py") else spec
 
 
 def _input_digest(path: str) -> str:
@@ -98,7 +89,7 @@ class Job:
         from .plugins import entry_point_target, is_spec, provenance
 
         specs = [*self.plugins, *(s for s in (self.pipeline, self.scenario) if is_spec(s))]
-        out = [provenance(s, _as_given(s)) for s in specs]
+        out = [provenance(s, as_given(s)) for s in specs]
         for kind, name in (("pipelines", self.pipeline), ("scenarios", self.scenario)):
             # a plugin named by its entry point: its source and distribution, as for a spec
             target = entry_point_target(kind, name) if name and not is_spec(name) else None
@@ -112,7 +103,7 @@ class Job:
         or version never reuses old output. ``salt`` tells evaluations apart (which metrics)."""
         spec = {
             "input": input_sha256 or _input_digest(self.log),
-            "pipeline": _as_given(self.pipeline),
+            "pipeline": as_given(self.pipeline),
             "params": [list(p) for p in self.params],
             "seed": self.seed,
             "rate_hz": float(self.rate_hz),
@@ -128,7 +119,7 @@ class Job:
         if self.mapping:
             spec["mapping"] = _input_digest(self.mapping)
         if self.scenario:
-            spec["scenario"] = _as_given(self.scenario)
+            spec["scenario"] = as_given(self.scenario)
         text = json.dumps(spec, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -359,8 +350,9 @@ def _client(scheduler: str | None, workers: int) -> Iterator[Any]:
 
 
 def _size(path: str) -> int:
+    """A log's size for ordering the jobs (0 for a missing one: its job fails when run)."""
     try:
-        return Path(path).stat().st_size
+        return size_bytes(path)
     except OSError:
         return 0
 
@@ -477,7 +469,7 @@ def _write_outputs(results: list[JobResult], out: Path) -> pd.DataFrame:
         base = {
             "job": r.key,
             "log": r.job.log,
-            "pipeline": _as_given(r.job.pipeline),
+            "pipeline": as_given(r.job.pipeline),
             "params": json.dumps(dict(r.job.params), sort_keys=True, default=str),
             "seed": r.job.seed,
             "rate_hz": float(r.job.rate_hz),
@@ -504,9 +496,9 @@ def _write_outputs(results: list[JobResult], out: Path) -> pd.DataFrame:
 def _job_record(job: Job) -> dict:
     """A job as ``sweep.json`` holds it: plugin files by name and source hash, never by path."""
     rec = dataclasses.asdict(job)
-    rec["pipeline"] = _as_given(job.pipeline)
-    rec["plugins"] = [_as_given(p) for p in job.plugins]
-    rec["scenario"] = _as_given(job.scenario)
+    rec["pipeline"] = as_given(job.pipeline)
+    rec["plugins"] = [as_given(p) for p in job.plugins]
+    rec["scenario"] = as_given(job.scenario)
     rec["mapping"] = Path(job.mapping).name if job.mapping else ""
     for name in ("scenario", "mapping"):
         if not rec[name]:

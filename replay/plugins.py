@@ -109,6 +109,24 @@ def blame(exc: BaseException) -> tuple[str, list[traceback.FrameSummary]] | None
     return (who, mine) if mine else None
 
 
+def is_ours(obj: Any) -> bool:
+    """Whether ``obj`` (a function, class or value) is defined in this package, not in a plugin."""
+    module = getattr(obj, "__module__", "") or ""
+    return module == "replay" or module.startswith("replay.")
+
+
+def call_plugin(plugin: str, what: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """``fn(*args, **kwargs)``. An exception raised in a plugin's code is a :class:`PluginFailure`
+    naming ``plugin`` (a bug to show, not bad input); ours propagate as they are (a ``ValueError``
+    of ours is bad input)."""
+    if is_ours(fn):
+        return fn(*args, **kwargs)
+    try:
+        return fn(*args, **kwargs)
+    except Exception as exc:
+        raise PluginFailure(plugin, what, exc) from exc
+
+
 def is_spec(text: str) -> bool:
     """Whether ``text`` is a ``module:attr`` or ``file.py:attr`` spec rather than a registered name."""
     return bool(_SPEC.match(text.strip()))
@@ -193,6 +211,14 @@ def load_spec(spec: str) -> Any:
             raise PluginError(f"{spec}: {m['target']} has no attribute {part!r}")
         obj = getattr(obj, part)
     return obj
+
+
+def as_given(spec: str) -> str:
+    """A resolved spec as a user would write it, machine-independent: a file by its name only."""
+    if not is_spec(spec):  # a name, a dotted module, or a plugin file loaded whole
+        return Path(spec).name if spec.endswith(".py") else spec
+    target, _, attr = spec.rpartition(":")
+    return f"{Path(target).name}:{attr}" if target.endswith(".py") else spec
 
 
 def resolve(spec: str) -> str:
@@ -453,12 +479,15 @@ __all__ = [
     "PluginError",
     "PluginFailure",
     "Registry",
+    "as_given",
     "blame",
+    "call_plugin",
     "entry_point_target",
     "file_module_name",
     "format_user_traceback",
     "import_file",
     "instance_of",
+    "is_ours",
     "is_spec",
     "load_plugins",
     "load_spec",

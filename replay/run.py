@@ -55,6 +55,12 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def size_bytes(path: str | Path) -> int:
+    """A file's size in bytes, or a directory's files' together (a ROS2 bag)."""
+    p = Path(path)
+    return sum(f.stat().st_size for f in p.rglob("*") if f.is_file()) if p.is_dir() else p.stat().st_size
+
+
 def save_run(run: Run, out_dir: str | Path, inputs: list[str | Path] = (), extra: dict | None = None) -> Path:
     """Write ``outputs.parquet`` (and ``world.parquet`` for closed loop) and ``manifest.json``."""
     from . import __version__

@@ -10,7 +10,7 @@ from .log import Log
 
 if TYPE_CHECKING:
     from .engine import HumanModel, World
-from .plugins import PluginError, PluginFailure, Registry
+from .plugins import PluginError, Registry, call_plugin, is_ours
 
 
 class Synthesize(Protocol):
@@ -44,16 +44,13 @@ class Scenario:
 
     @property
     def builtin(self) -> bool:
-        return getattr(self.synthesize, "__module__", "").startswith("replay.")
+        return is_ours(self.synthesize)
 
 
 def _adapt(name: str, obj: Any) -> Scenario:
     """A spec names a ``Scenario``, or a function of no arguments that returns one."""
     if callable(obj) and not isinstance(obj, Scenario):
-        try:
-            obj = obj()
-        except Exception as exc:
-            raise PluginFailure(name, "scenario", exc) from exc
+        obj = call_plugin(name, "scenario", obj)
     if not isinstance(obj, Scenario):
         raise PluginError(
             f"{name}: a scenario spec names a replay.scenarios.Scenario, not a {type(obj).__name__}"
@@ -118,11 +115,5 @@ def closed_loop_for(metadata: dict, seed: int, scenario: str = "") -> tuple[Scen
             f"closed loop needs a log of a scenario with a world and a human model ({with_loop}), "
             f"not {name or 'a log without a scenario'!r}"
         )
-    if scen.builtin:
-        world, human, task = scen.closed_loop(dict(metadata), seed)
-    else:
-        try:
-            world, human, task = scen.closed_loop(dict(metadata), seed)
-        except Exception as exc:  # the user's own scenario failed: a bug to show, not bad input
-            raise PluginFailure(name, "scenario", exc) from exc
+    world, human, task = call_plugin(name, "scenario", scen.closed_loop, dict(metadata), seed)
     return scen, world, human, task

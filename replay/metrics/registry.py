@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from ..plugins import PluginError, PluginFailure, Registry, is_spec
+from ..plugins import PluginError, Registry, call_plugin, is_ours, is_spec
 from ..run import Run
 
 MetricFn = Callable[[Run], float]
@@ -36,15 +36,10 @@ class Metric:
 
     @property
     def builtin(self) -> bool:
-        return getattr(self.fn, "__module__", "").startswith("replay.")
+        return is_ours(self.fn)
 
     def __call__(self, run: Run) -> float:
-        if self.builtin:
-            return float(self.fn(run))
-        try:
-            return float(self.fn(run))
-        except Exception as exc:  # the user's own metric failed: a bug to show, not bad input
-            raise PluginFailure(self.name, "metric", exc) from exc
+        return float(call_plugin(self.name, "metric", self.fn, run))
 
 
 def _adapt(name: str, obj: Any) -> Metric:

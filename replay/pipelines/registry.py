@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from ..plugins import PluginError, PluginFailure, Registry
+from ..plugins import PluginError, Registry, call_plugin, is_ours
 from .base import Pipeline
 
 
@@ -40,7 +40,7 @@ class Entry:
 
     @property
     def builtin(self) -> bool:
-        return getattr(self.factory, "__module__", "").startswith("replay.")
+        return is_ours(self.factory)
 
 
 def _summary(obj: Any) -> str:
@@ -107,13 +107,7 @@ def make_pipeline(name: str, **params: Any) -> Pipeline:
         if bad:
             has = ", ".join(entry.params()) or "none"
             raise ValueError(f"pipeline {name!r} has no parameter {bad[0]!r}; it has: {has}")
-    if entry.builtin:
-        pipe = entry.factory(**params)
-    else:
-        try:
-            pipe = entry.factory(**params)
-        except Exception as exc:  # the user's own code failed: a bug to show, not bad input
-            raise PluginFailure(name, "pipeline", exc) from exc
+    pipe = call_plugin(name, "pipeline", entry.factory, **params)
     if not isinstance(pipe, Pipeline):
         raise PluginError(f"pipeline {name!r}: its factory returned a {type(pipe).__name__}, not a Pipeline")
     return pipe

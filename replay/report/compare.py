@@ -19,12 +19,7 @@ import pandas as pd
 
 from ..atomic import write_atomic, write_text_atomic
 from ..metrics import evaluate, metrics, write_metrics
-from ..run import Run, sha256_file
-
-
-def evaluate_run(run: Run) -> list[dict]:
-    """Every registered metric of one run, per trial (module level, so Dask can ship it)."""
-    return evaluate(run)
+from ..run import Run, sha256_file, size_bytes
 
 
 @dataclass(frozen=True)
@@ -41,11 +36,11 @@ class Evaluator:
         """What tells this evaluation apart in a job's key: the repr where no metric is named by a
         spec; else the metrics as given (files by name) and each spec's source sha256, so that a
         metric whose source changed is computed again, and the key does not depend on the path."""
-        from ..plugins import is_spec, provenance
+        from ..plugins import as_given, is_spec, provenance
 
         if not any(is_spec(m) for m in self.metrics):
             return repr(self)
-        named = [provenance(m, _as_given(m)) if is_spec(m) else m for m in self.metrics]
+        named = [provenance(m, as_given(m)) if is_spec(m) else m for m in self.metrics]
         return "Evaluator" + json.dumps(named, sort_keys=True)
 
 
@@ -157,14 +152,14 @@ def run_comparison(
         design["scenario"] = ", ".join(sorted({str(x) for x in df["scenario"].dropna()} - {""}))
     from .. import __version__
     from ..metrics import get_metric
-    from ..plugins import provenance
+    from ..plugins import as_given, provenance
 
     used = [get_metric(n) for n in chosen] if chosen else list(select_metrics(None))
     full = {
         "pipelines": [names[p] for p in pipelines],
-        "pipeline_specs": {names[p]: _as_given(p) for p in pipelines},
+        "pipeline_specs": {names[p]: as_given(p) for p in pipelines},
         # what `replay report` imports again in a fresh process, and what each plugin's source was
-        "plugins": [{**provenance(p, _as_given(p)), "load": p} for p in plugins],
+        "plugins": [{**provenance(p, as_given(p)), "load": p} for p in plugins],
         # a plugin metric's unit, direction and definition, for a report rebuilt without the plugin
         "metric_info": {m.name: _info(m) for m in used if not m.builtin},
         "seeds": seed_list,
@@ -178,25 +173,13 @@ def run_comparison(
         "provenance": {
             "package": f"hrc-replay {__version__}",
             "inputs": {p.name: sha256_file(p) for p in logs},
-            "input_sizes": {p.name: _size(p) for p in logs},
+            "input_sizes": {p.name: size_bytes(p) for p in logs},
             "command": " ".join(["replay", *sys.argv[1:]]) if Path(sys.argv[0]).name == "replay" else "",
             **((design or {}).get("provenance", {})),
         },
     }
     write_text_atomic(out / "design.json", json.dumps(full, indent=2, sort_keys=True, default=str) + "\n")
     return build_report(out)
-
-
-def _size(path: Path) -> int:
-    """A log's size in bytes (a ROS2 bag directory: its files together)."""
-    p = Path(path)
-    return sum(f.stat().st_size for f in p.rglob("*") if f.is_file()) if p.is_dir() else p.stat().st_size
-
-
-def _as_given(spec: str) -> str:
-    from ..batch import _as_given as as_given
-
-    return as_given(spec)
 
 
 def _info(m: Any) -> dict[str, str]:

@@ -63,7 +63,7 @@ def assembly_benchmark(
 def _sweep_seconds(out: Path) -> float:
     """Wall seconds of the preset's closed-loop sweep alone, run again on the logs it wrote."""
     from replay.batch import plan, run_sweep
-    from replay.report.compare import evaluate_run
+    from replay.report.compare import Evaluator
     from replay.study import get_study
 
     from .scenario import CONTROL_HZ
@@ -71,7 +71,7 @@ def _sweep_seconds(out: Path) -> float:
     logs = sorted(str(p) for p in (out / "logs").glob("*.mcap"))
     jobs = plan(logs, get_study("assembly").pipeline_names(), [0], CONTROL_HZ, mode="closed")
     t0 = time.perf_counter()
-    res = run_sweep(jobs, out / "sweep-again", "serial", resume=False, progress=False, evaluate=evaluate_run)
+    res = run_sweep(jobs, out / "sweep-again", "serial", resume=False, progress=False, evaluate=Evaluator())
     wall = time.perf_counter() - t0
     if any(s != "ok" for s in res.statuses()):
         raise RuntimeError(f"assembly bench runs failed: {[r.error for r in res.results if r.error]}")

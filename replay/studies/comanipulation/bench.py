@@ -75,7 +75,7 @@ def comanipulation_benchmark(
     from replay.batch import plan, run_sweep
     from replay.engine import run_open_loop
     from replay.pipelines import make_pipeline
-    from replay.report.compare import evaluate_run
+    from replay.report.compare import Evaluator
     from replay.study_run import write_trials
 
     say = (lambda m: print(m, file=sys.stderr)) if progress else (lambda m: None)
@@ -99,7 +99,7 @@ def comanipulation_benchmark(
         say(f"  closed loop, {len(jobs)} runs, {executor}")
         t0 = time.perf_counter()
         res = run_sweep(
-            jobs, work / executor, executor, workers, resume=False, progress=False, evaluate=evaluate_run
+            jobs, work / executor, executor, workers, resume=False, progress=False, evaluate=Evaluator()
         )
         walls[executor] = time.perf_counter() - t0
         if any(s != "ok" for s in res.statuses()):

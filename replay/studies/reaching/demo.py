@@ -142,7 +142,7 @@ def _report(out: Path, rows: list[dict], mode: str, sources: list[Path], rrds: l
     from replay import __version__
     from replay.metrics import write_metrics
     from replay.report import build_report
-    from replay.run import sha256_file
+    from replay.run import sha256_file, size_bytes
 
     write_metrics(rows, out)
     df = pd.DataFrame(rows)
@@ -165,7 +165,7 @@ def _report(out: Path, rows: list[dict], mode: str, sources: list[Path], rrds: l
             "package": f"hrc-replay {__version__}",
             "command": "replay demo",
             "inputs": {p.name: sha256_file(p) for p in sources},
-            "input_sizes": {p.name: p.stat().st_size for p in sources if p.is_file()},
+            "input_sizes": {p.name: size_bytes(p) for p in sources},
         },
     }
     write_text_atomic(out / "design.json", json.dumps(design, indent=2, sort_keys=True) + "\n")
