@@ -235,7 +235,10 @@ def replay_job(job: Job) -> Run:
     from .scenarios import closed_loop_for
 
     meta = dict(log.metadata)
-    scen, world, human, task = closed_loop_for(meta, job.seed, job.scenario)
+    # the scenario may draw a trial's randomness per condition (independent trials per condition):
+    # it is told which pipeline it meets, without the run's recorded metadata changing
+    setup = {**meta, "closed_loop_pipeline": job.pipeline}
+    scen, world, human, task = closed_loop_for(setup, job.seed, job.scenario)
     return run_closed_loop(
         world,
         human,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
 from .log import Log
@@ -14,7 +14,12 @@ from .plugins import PluginError, Registry, call_plugin, is_ours
 
 
 class Synthesize(Protocol):
-    """A scenario's trial as a log: the same arguments give the same log, bit for bit."""
+    """A scenario's trial as a log: the same arguments give the same log, bit for bit.
+
+    A scenario that declares partner knobs (``Scenario.partner``) also takes ``partner=``: a dict
+    of knob name to value (multipliers of the population's values, 1.0 the default), one setting of
+    a study's sensitivity grid; it stores a non-empty setting as the log's ``metadata["partner"]``,
+    so that its closed loop re-simulates the same partner. Without knobs it is never passed."""
 
     def __call__(self, participant: int = 1, trial: int = 1, seed: int = 0, condition: str = "") -> Log: ...
 
@@ -41,6 +46,9 @@ class Scenario:
     #: a recording of the study's own station, read through a mapping, in the scenario's canonical
     #: streams; None for a log that is not one (``replay.prepare.prepare_log`` tries every scenario)
     from_recording: Callable[[Log], Log | None] | None = None
+    #: the simulated partner's knobs a study's ``[sensitivity]`` grid may set: knob name -> what it
+    #: scales, its unit and its source (one line); ``synthesize(..., partner={knob: value})``
+    partner: dict[str, str] = field(default_factory=dict)
 
     @property
     def builtin(self) -> bool:
@@ -93,15 +101,29 @@ def synthesize_logs(
     seed: int = 0,
     condition: str = "",
     first_trial: int = 1,
+    partner: dict[str, float] | None = None,
 ) -> Iterator[Log]:
     """Every (participant, trial) log of scenario ``name``, participants numbered from 1 and
-    trials from ``first_trial``."""
+    trials from ``first_trial``; ``partner`` sets the simulated partner's knobs (see
+    :func:`check_partner`)."""
     scen = get_scenario(name)
     if participants < 1 or trials < 1:
         raise ValueError("--participants and --trials must be at least 1")
+    extra = {"partner": dict(check_partner(scen, partner))} if partner else {}
     for p in range(1, participants + 1):
         for t in range(first_trial, first_trial + trials):
-            yield scen.synthesize(participant=p, trial=t, seed=seed, condition=condition)
+            yield scen.synthesize(participant=p, trial=t, seed=seed, condition=condition, **extra)
+
+
+def check_partner(scen: Scenario, partner: dict[str, float] | None) -> dict[str, float]:
+    """``partner`` checked against the scenario's knobs: a ``ValueError`` names an unknown knob and
+    the known ones."""
+    partner = dict(partner or {})
+    unknown = [k for k in partner if k not in scen.partner]
+    if unknown:
+        known = ", ".join(sorted(scen.partner)) or "none: its synthesize takes no partner settings"
+        raise ValueError(f"scenario {scen.name!r} has no partner knob {unknown[0]!r} (its knobs: {known})")
+    return partner
 
 
 def closed_loop_for(metadata: dict, seed: int, scenario: str = "") -> tuple[Scenario, Any, Any, dict]:

@@ -17,7 +17,8 @@ trials, ``scenario``, ``participants`` and ``trials``::
     notes = ["...", ...]
     [logs] glob, mapping             # the user's logs instead of synthesised trials
     [[pipelines]] name, params       # params: a table passed to the pipeline's factory
-    [analysis] kind, [analysis.mixed_model] title, factor, metrics
+    [analysis] kind, unit, [analysis.mixed_model] title, factor, metrics
+    [sensitivity] participants, trials, partner = {knob = [values, ...]}
     [training] step, participants, trials
     [[references]] metric, pipeline, published, source
     [[findings]] claim, metric, pipeline, rank | above | below | above_metric, pipelines,
@@ -41,7 +42,9 @@ from .plugins import PluginError, PluginFailure, Registry, is_spec
 
 LOOPS = ("open", "closed")
 ORDERS = ("", "latin-square", "random")
-ANALYSES = ("auto", "rm-anova", "anova-oneway")
+ANALYSES = ("auto", "rm-anova", "rm-anova-hf", "anova-oneway")
+#: what the paired tests compare: participants' means (or logs, for one person), or trial rows
+UNITS = ("participant", "trial")
 RANKS = ("highest", "lowest")
 #: keys that describe synthesised trials: meaningless for a study of the user's own logs
 SYNTHESIS_KEYS = ("participants", "trials", "first_trial", "condition", "order")
@@ -87,6 +90,26 @@ class Training:
 
 
 @dataclass(frozen=True)
+class Sensitivity:
+    """The findings re-checked across a grid of simulated-partner settings: every combination of
+    ``partner``'s values (knob -> values, the scenario's ``partner`` knobs) is one setting, run at
+    ``participants`` x ``trials`` (0: the study's own design)."""
+
+    partner: tuple[tuple[str, tuple[float, ...]], ...]
+    participants: int = 0
+    trials: int = 0
+
+    def settings(self) -> list[dict[str, float]]:
+        """Every combination, the first knob varying slowest, in the file's order."""
+        import itertools
+
+        names = [k for k, _ in self.partner]
+        return [
+            dict(zip(names, combo, strict=True)) for combo in itertools.product(*(v for _, v in self.partner))
+        ]
+
+
+@dataclass(frozen=True)
 class Logs:
     """The user's own logs: a glob and the mapping that reads them (both as written in the file)."""
 
@@ -112,11 +135,13 @@ class Study:
     logs: Logs | None = None
     metrics: tuple[str, ...] = ()
     analysis: str = "auto"
+    unit: str = "participant"
     mixed_model: dict[str, Any] = field(default_factory=dict)
     training: Training | None = None
     references: tuple[dict[str, Any], ...] = ()
     findings: tuple[dict[str, Any], ...] = ()
     notes: tuple[str, ...] = ()
+    sensitivity: Sensitivity | None = None
     #: the file it was read from (not part of the design: a copy elsewhere is the same study)
     source: Path | None = field(default=None, compare=False)
 
@@ -222,7 +247,7 @@ def _toml_name(v: Any) -> str:
 TOP_KEYS = (
     "name", "summary", "scenario", "loop", "participants", "trials", "first_trial", "condition",
     "seeds", "order", "logs", "pipelines", "metrics", "analysis", "training", "references",
-    "findings", "notes",
+    "findings", "notes", "sensitivity",
 )  # fmt: skip
 FINDING_KEYS = (
     "claim", "metric", "pipeline", "rank", "above", "below", "above_metric", "pipelines",
@@ -274,6 +299,7 @@ def study_from_dict(data: dict[str, Any], source: str = "<study>", path: Path | 
         references=tuple(_reference(source, i, r) for i, r in enumerate(top.tables("references"), 1)),
         findings=tuple(_finding(source, i, f) for i, f in enumerate(top.tables("findings"), 1)),
         notes=top.texts("notes"),
+        sensitivity=_sensitivity(source, top.get("sensitivity", dict), logs is not None, "findings" in data),
         source=path,
     )
 
@@ -301,7 +327,7 @@ def _pipelines(source: str, tables: list[dict[str, Any]]) -> tuple[PipelineChoic
 
 
 def _analysis(source: str, table: dict[str, Any]) -> dict[str, Any]:
-    c = _Checker(source, table, "analysis", ("kind", "mixed_model"))
+    c = _Checker(source, table, "analysis", ("kind", "unit", "mixed_model"))
     mixed = c.get("mixed_model", dict, {})
     if mixed:
         m = _Checker(source, mixed, "analysis.mixed_model", ("title", "metrics", "factor"))
@@ -311,7 +337,37 @@ def _analysis(source: str, table: dict[str, Any]) -> dict[str, Any]:
         bad = next((k for k, v in metrics.items() if not isinstance(v, str)), None)
         if bad is not None:
             raise m.fail(f"metrics.{bad}", "must be a metric's name (a string)")
-    return {"analysis": c.text("kind", "auto", choices=ANALYSES), "mixed_model": dict(mixed)}
+    return {
+        "analysis": c.text("kind", "auto", choices=ANALYSES),
+        "unit": c.text("unit", "participant", choices=UNITS),
+        "mixed_model": dict(mixed),
+    }
+
+
+def _sensitivity(
+    source: str, table: dict[str, Any] | None, own_logs: bool, has_findings: bool
+) -> Sensitivity | None:
+    if table is None:
+        return None
+    c = _Checker(source, table, "sensitivity", ("participants", "trials", "partner"))
+    if own_logs:
+        raise c.fail("partner", "varies simulated partners; this study reads its own logs [logs]")
+    if not has_findings:
+        raise c.fail("partner", "re-checks the study's [[findings]], and it has none")
+    grid = c.get("partner", dict, required=True)
+    if not grid:
+        raise c.fail("partner", "is empty: name at least one knob and its values")
+    knobs = []
+    for k, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise c.fail(f"partner.{k}", "must be a non-empty array of numbers")
+        for i, v in enumerate(values):
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise c.fail(f"partner.{k}[{i + 1}]", f"must be a number, not {_toml_name(v)}")
+        if len(set(values)) != len(values):
+            raise c.fail(f"partner.{k}", "lists a value twice")
+        knobs.append((k, tuple(float(v) for v in values)))
+    return Sensitivity(tuple(knobs), c.count("participants", 0), c.count("trials", 0))
 
 
 def _training(source: str, table: dict[str, Any]) -> Training:

@@ -24,14 +24,17 @@ def write_trials(
     condition: str = "",
     seed: int = 0,
     first: int = 1,
+    partner: dict[str, float] | None = None,
 ) -> list[Path]:
     """Synthesise every (participant, trial) of ``scenario`` into ``folder`` as ``<log_id>.mcap``;
-    trials are numbered from ``first``."""
+    trials are numbered from ``first``; ``partner`` sets the simulated partner's knobs."""
     from .readers.writers import write_log
     from .scenarios import synthesize_logs
 
     paths = []
-    logs = synthesize_logs(scenario, participants, trials, seed=seed, condition=condition, first_trial=first)
+    logs = synthesize_logs(
+        scenario, participants, trials, seed=seed, condition=condition, first_trial=first, partner=partner
+    )
     for log in logs:
         paths.append(folder / f"{log.metadata['log_id']}.mcap")
         write_log(log, paths[-1], "mcap")
@@ -122,13 +125,16 @@ def run_study(
     scheduler: str | None = None,
     progress: bool = True,
     retrain: bool = False,
+    sensitivity: bool | None = None,
 ) -> tuple[Path, Path]:
     """Run a study's whole design into ``out``: train what it trains, synthesise its trials (fewer
     with ``participants``/``trials``; the report says it was shrunk) or find its logs, compare its
     pipelines, write the report. Returns the report's two files.
 
     A training step may keep what it trained into ``out/train`` before from the same data,
-    configuration and code (the co-transport policies do); ``retrain`` removes ``out/train`` first."""
+    configuration and code (the co-transport policies do); ``retrain`` removes ``out/train`` first.
+    A study with a ``[sensitivity]`` grid runs it first (:func:`run_sensitivity`) when its design is
+    not shrunk, or when ``sensitivity`` is True; False never runs it."""
     from .report.compare import run_comparison
 
     s = get_study(study)
@@ -144,6 +150,10 @@ def run_study(
         )
     # the user's logs and mapping are checked before any work (a training step takes minutes)
     logs, mapping = (_study_logs(s), _study_mapping(s)) if s.logs is not None else ([], None)
+    shrunk = (n_p, n_t) != (s.participants, s.trials)
+    grid = s.sensitivity is not None and (sensitivity or (sensitivity is None and not shrunk))
+    if grid:
+        check_sensitivity(s)
     params = s.params()
     trained_design: dict[str, Any] = {}
     if s.training is not None:
@@ -158,6 +168,17 @@ def run_study(
         trained, trained_design = load_spec(s.spec(t.step))(out / "train", tp, tt, progress)
         for pipe, extra in trained.items():
             params.setdefault(pipe, {}).update(extra)
+    design = _design(s, n_p, n_t, trained_design)
+    if s.sensitivity is not None:
+        if grid:
+            run_sensitivity(s, out, params, n_p, n_t, executor, workers, scheduler, progress)
+            design["sensitivity"] = SENSITIVITY_FILE
+        else:
+            why = "the design was shrunk" if sensitivity is None else "it was turned off"
+            design["sensitivity_note"] = (
+                f"Not run: {why} (`replay compare --study ... --sensitivity` runs the grid of "
+                f"{len(s.sensitivity.settings())} partner settings)."
+            )
     if s.logs is None:
         logs = write_trials(s.spec(s.scenario), n_p, n_t, out / "logs", s.condition, first=s.first_trial)
     return run_comparison(
@@ -169,7 +190,7 @@ def run_study(
         executor=executor,
         workers=workers,
         scheduler=scheduler,
-        design=_design(s, n_p, n_t, trained_design),
+        design=design,
         progress=progress,
         params=params,
         metrics_chosen=[s.spec(m) for m in s.metrics] or None,  # specs from the study file's folder
@@ -193,6 +214,7 @@ def _design(s: Study, n_p: int, n_t: int, trained: dict[str, Any]) -> dict[str, 
         references=list(s.references),
         findings=list(s.findings),
         analysis=s.analysis,
+        **({"unit": s.unit} if s.unit != "participant" else {}),
         notes=list(s.notes),
         **({"mixed_model": dict(s.mixed_model)} if s.mixed_model else {}),
         **trained,
@@ -204,6 +226,98 @@ def _design(s: Study, n_p: int, n_t: int, trained: dict[str, Any]) -> dict[str, 
         sha = hashlib.sha256(s.source.read_bytes()).hexdigest()
         design["provenance"] = {"study": f"{s.source.name} sha256:{sha}"}
     return design
+
+
+#: the file in a study's folder that holds its sensitivity grid's results
+SENSITIVITY_FILE = "sensitivity.json"
+
+
+def setting_label(setting: dict[str, float]) -> str:
+    """A partner setting as the report lists it: ``reaction 0.5, watchfulness 1.5``."""
+    return ", ".join(f"{k} {v:g}" for k, v in setting.items())
+
+
+def check_sensitivity(s: Study) -> None:
+    """Every knob of the study's grid is one of its scenario's partner knobs (a StudyError naming
+    the key otherwise), checked before any work."""
+    from .scenarios import check_partner, get_scenario
+
+    scen = get_scenario(s.spec(s.scenario))
+    for knob, _ in s.sensitivity.partner if s.sensitivity else ():
+        try:
+            check_partner(scen, {knob: 1.0})
+        except ValueError as exc:
+            raise StudyError(s.source or s.name, f"sensitivity.partner.{knob}", str(exc)) from None
+
+
+def run_sensitivity(
+    s: Study,
+    out: Path,
+    params: dict[str, dict[str, Any]],
+    n_p: int,
+    n_t: int,
+    executor: str = "serial",
+    workers: int = 2,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Re-run the study's comparison at every setting of its ``[sensitivity]`` grid (synthesised
+    trials with that simulated partner, the pipelines' parameters ``params`` as trained for the main
+    design) into ``out/sensitivity/S<j>``, check every finding at each, and write
+    ``out/sensitivity.json``. The design per setting is the grid's own, at most ``n_p`` x ``n_t``."""
+    import json
+    import sys
+
+    from .atomic import write_text_atomic
+    from .report import findings
+    from .report.compare import run_comparison
+
+    assert s.sensitivity is not None
+    grid = s.sensitivity
+    check_sensitivity(s)
+    p, t = min(grid.participants or n_p, n_p), min(grid.trials or n_t, n_t)
+    settings = grid.settings()
+    rows = []
+    for j, setting in enumerate(settings, 1):
+        folder = out / "sensitivity" / f"S{j}"
+        if progress:
+            print(f"sensitivity S{j} of {len(settings)}: {setting_label(setting)}", file=sys.stderr)
+        logs = write_trials(
+            s.spec(s.scenario), p, t, folder / "logs", s.condition, first=s.first_trial, partner=setting
+        )
+        summary_path, _ = run_comparison(
+            logs,
+            s.pipeline_names(),
+            folder,
+            seeds=s.seeds,
+            closed_loop=s.closed_loop,
+            executor=executor,
+            workers=workers,
+            scheduler=scheduler,
+            design={**_design(s, p, t, {}), "partner": setting},
+            progress=progress,
+            params=params,
+            metrics_chosen=[s.spec(m) for m in s.metrics] or None,
+            scenario=s.spec(s.scenario) if s.closed_loop and is_spec(s.scenario) else "",
+            report=False,
+        )
+        checked = findings.check_all(list(s.findings), json.loads(summary_path.read_text()))
+        rows.append(
+            {
+                "partner": setting,
+                "label": setting_label(setting),
+                "folder": str(folder.relative_to(out)),
+                "findings": [{k: f[k] for k in ("claim", "result", "detail")} for f in checked],
+            }
+        )
+    result = {
+        "participants": p,
+        "trials": t,
+        "knobs": {k: list(v) for k, v in grid.partner},
+        "settings": rows,
+    }
+    write_text_atomic(out / SENSITIVITY_FILE, json.dumps(result, indent=2, sort_keys=True) + "\n")
+    return result
 
 
 #: demos: a study's walk through its fixtures (``replay demo``), ``demo(out) -> lines to print``
@@ -225,6 +339,7 @@ __all__ = [
     "condition_order",
     "latin_square",
     "run_demo",
+    "run_sensitivity",
     "run_study",
     "shrunk_training",
     "write_trials",

@@ -18,9 +18,10 @@ OBJECTS = {  # m, world frame: a shallow arc across the table, bowed toward the 
 }
 
 
-def synthesize(participant=1, trial=1, seed=0, condition=""):
-    """One trial of the reaching task among the five objects, named as this scenario's."""
-    log = reaching.synthesize(participant, trial, seed, condition, objects=OBJECTS)
+def synthesize(participant=1, trial=1, seed=0, condition="", partner=None):
+    """One trial of the reaching task among the five objects, named as this scenario's; ``partner``
+    sets the reaching person's knobs (``speed``, ``yield_distance``) for a study's sensitivity grid."""
+    log = reaching.synthesize(participant, trial, seed, condition, objects=OBJECTS, partner=partner)
     log_id = f"{NAME}-p{participant:02d}-t{trial:03d}"
     return log.replace(metadata={**log.metadata, "scenario": NAME, "log_id": log_id})
 
@@ -32,4 +33,5 @@ scenario = Scenario(
     reaching.closed_loop_setup,  # world and participant from the log's metadata (its objects)
     rate_hz=50.0,
     max_s=10.0,
+    partner=reaching.PARTNER,  # the knobs a study's [sensitivity] grid may set
 )

@@ -74,6 +74,15 @@ def compare(
             "--retrain", help="With --preset/--study: train again, even where an identical training is kept."
         ),
     ] = False,
+    sensitivity: Annotated[
+        bool | None,
+        typer.Option(
+            "--sensitivity/--no-sensitivity",
+            help="With --preset/--study: re-check the findings across the study's grid of partner "
+            "settings ([sensitivity]); default: at the full design only, not when shrunk.",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Every log against every pipeline with the same seeds; metrics, statistics and a report."""
     from ..report import find_logs, run_comparison
@@ -87,9 +96,19 @@ def compare(
         raise ValueError(f"--executor must be serial or dask, not {executor!r}")
     if preset and study:
         raise ValueError("compare takes --preset or --study, not both")
+    if sensitivity is not None and not (preset or study):
+        raise ValueError("--sensitivity/--no-sensitivity go with --preset or --study")
     if preset or study:
         md, page = run_study(
-            preset or study, out, participants, trials, executor, workers, scheduler, retrain=retrain
+            preset or study,
+            out,
+            participants,
+            trials,
+            executor,
+            workers,
+            scheduler,
+            retrain=retrain,
+            sensitivity=sensitivity,
         )
     else:
         if not logs or not pipelines:

@@ -79,8 +79,11 @@ def run_comparison(
     mapping: str | Path | None = None,
     plugins: Sequence[str] | None = None,
     rate_hz: float | None = None,
+    report: bool = True,
 ) -> tuple[Path, Path]:
-    """Run the paired design, store metrics and design, build the report; returns its two files.
+    """Run the paired design, store metrics and design, build the report; returns its two files
+    (``report=False``: only ``summary.json``, no recordings, documents or figures; returns
+    ``summary.json`` and ``design.json``, as a study's sensitivity settings need).
 
     Open loop replays every log through every pipeline (names or specs) at its scenario's control
     rate (``rate_hz`` where given); ``closed_loop`` re-simulates each log's participant and trial
@@ -144,7 +147,7 @@ def run_comparison(
         for res in sweep.results
         if res.status == "error"
     ]
-    recordings = _recordings(out, [r for r in sweep.results if r.status != "error"])
+    recordings = _recordings(out, [r for r in sweep.results if r.status != "error"]) if report else []
     design = {**(design or {}), "recordings": recordings}
     write_metrics(rows, out)
     df = pd.read_parquet(out / "metrics.parquet") if rows else pd.DataFrame()
@@ -179,6 +182,9 @@ def run_comparison(
         },
     }
     write_text_atomic(out / "design.json", json.dumps(full, indent=2, sort_keys=True, default=str) + "\n")
+    if not report:
+        write_summary(out)
+        return out / "summary.json", out / "design.json"
     return build_report(out)
 
 
@@ -249,30 +255,51 @@ def _closed_rate(logs: Sequence[Path], scenario: str = "") -> float:
     return rates.pop()
 
 
-def build_report(out: str | Path) -> tuple[Path, Path]:
-    """Rebuild ``report.md`` / ``report.html`` (and ``summary.json``) from stored results only."""
+def write_summary(out: str | Path) -> dict[str, Any]:
+    """Compute ``summary.json`` (every metric's cells, tests and contrasts) from stored results only,
+    write it, and return it."""
     from .contrasts import contrasts, recorded_only
-    from .render import bar_figure, distribution_figure, paired_figure, write_documents
-    from .summary import per_unit, summarise
+    from .summary import summarise
 
     d = Path(out)
     if not (d / "metrics.parquet").is_file():
         raise FileNotFoundError(f"{d}: no metrics.parquet (run `replay compare` first)")
     df = pd.read_parquet(d / "metrics.parquet")
-    design = json.loads((d / "design.json").read_text()) if (d / "design.json").is_file() else {}
+    design = _design_of(d)
     _reload_plugins(design)
     info = {**design.get("metric_info", {}), **{m.name: _info(m) for m in metrics().values()}}
     analysis = str(design.get("analysis", "auto"))
-    summary = summarise(df, info, analysis) if len(df) else {"unit": "log_id", "pipelines": [], "metrics": {}}
+    unit = str(design.get("unit", "participant"))
+    summary = (
+        summarise(df, info, analysis, unit) if len(df) else {"unit": "log_id", "pipelines": [], "metrics": {}}
+    )
     # what no pipeline can change (open loop: metrics of the recorded human) is said once
     recorded = recorded_only(df) if len(df) and design.get("mode", "open") == "open" else []
     order = [p for p in design.get("pipelines", []) if p in summary["pipelines"]] or summary["pipelines"]
     summary["recorded_only"] = recorded
-    summary["contrasts"] = contrasts(df, info, order, skip=recorded) if len(df) else []
+    summary["contrasts"] = contrasts(df, info, order, skip=recorded, unit=unit) if len(df) else []
     write_text_atomic(d / "summary.json", json.dumps(summary, indent=2, sort_keys=True, default=float) + "\n")
+    return summary
+
+
+def _design_of(d: Path) -> dict[str, Any]:
+    return json.loads((d / "design.json").read_text()) if (d / "design.json").is_file() else {}
+
+
+def build_report(out: str | Path) -> tuple[Path, Path]:
+    """Rebuild ``report.md`` / ``report.html`` (and ``summary.json``) from stored results only."""
+    from .render import bar_figure, distribution_figure, paired_figure, write_documents
+    from .summary import per_unit
+
+    d = Path(out)
+    summary = write_summary(d)
+    df = pd.read_parquet(d / "metrics.parquet")
+    design = _design_of(d)
+    unit = str(design.get("unit", "participant"))
+    recorded = summary["recorded_only"]
     figures: dict[str, bytes] = {}
     if len(df):
-        agg, unit = per_unit(df)
+        agg, unit = per_unit(df, unit)
         for name, m in summary["metrics"].items():
             values = df.loc[df["metric"] == name, "value"].dropna().to_numpy()
             if name in recorded or not values.size or (values == values[0]).all():
@@ -329,9 +356,22 @@ def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
             out.append(["", f"## {extra['title']}", "", *body])
     if design.get("findings"):
         checked = findings.check_all(design["findings"], summary)
+        grid = _sensitivity(d, design)
+        if grid is not None:
+            checked = findings.with_sensitivity(checked, grid)
         write_text_atomic(d / "findings.json", json.dumps(checked, indent=2, sort_keys=True) + "\n")
         out.append(findings.markdown(checked))
+        out.append(findings.sensitivity_markdown(checked, grid, design.get("sensitivity_note", "")))
     return out
+
+
+def _sensitivity(d: Path, design: dict) -> dict[str, Any] | None:
+    """The sensitivity grid's results this comparison's study ran (``design["sensitivity"]`` names
+    the file), or None."""
+    name = design.get("sensitivity")
+    if not name or not (d / name).is_file():
+        return None
+    return json.loads((d / name).read_text())
 
 
 def _questionnaire(d: Path) -> list[str] | None:

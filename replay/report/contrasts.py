@@ -130,15 +130,17 @@ def contrasts(
     pipelines: Sequence[str],
     baseline: str | None = None,
     skip: Sequence[str] = (),
+    unit: str = "participant",
 ) -> list[dict[str, Any]]:
     """Every metric (but ``skip``) of the long table ``df``, each pipeline against ``baseline``
-    (default the first of ``pipelines``): rows as plain data, for ``summary.json`` and the report."""
+    (default the first of ``pipelines``), paired by ``unit`` (``summary.per_unit``): rows as plain
+    data, for ``summary.json`` and the report."""
     from .summary import per_unit
 
     if df.empty or len(pipelines) < 2:
         return []
     base = baseline or pipelines[0]
-    agg, _ = per_unit(df)
+    agg, _ = per_unit(df, unit)
     rows = []
     for metric in sorted(set(df["metric"]) - set(skip)):
         info = metric_info.get(metric, {})

@@ -15,6 +15,11 @@ one of these forms, all on the per-pipeline means of the report's summary:
 
 A finding whose numbers are missing (a metric not computed, a pipeline not run) is reported as
 "not checked", never as reproduced.
+
+A study's sensitivity grid (``[sensitivity]`` in its file, ``replay.study_run.run_sensitivity``)
+re-checks every finding at each setting of the simulated partner; :func:`with_sensitivity` adds to
+each finding how many settings it holds in ("holds in k of n"), and a finding that holds in only
+one of several settings is called fragile.
 """
 
 from __future__ import annotations
@@ -91,4 +96,68 @@ def markdown(checked: list[dict[str, Any]]) -> list[str]:
     ]
     for f in checked:
         lines.append(f"| {f['claim']} | {f['result']} | {f['detail']} | {f.get('source', '')} |")
+    return lines
+
+
+def verdict(holds: int, of: int) -> str:
+    """How robust a finding is across ``of`` checked settings, ``holds`` of which reproduce it."""
+    if of == 0:
+        return "not checked"
+    if holds == of:
+        return f"holds in all {of}" if of > 1 else "holds in 1 of 1"
+    if holds == 0:
+        return f"holds in none of {of}"
+    if holds == 1:
+        return f"fragile: holds in 1 of {of}"
+    return f"holds in {holds} of {of}"
+
+
+def with_sensitivity(checked: list[dict[str, Any]], grid: dict[str, Any]) -> list[dict[str, Any]]:
+    """``checked`` with each finding's ``sensitivity``: ``holds`` (settings that reproduce it), ``of``
+    (settings where it could be checked), ``verdict`` and ``fragile`` (holds in exactly one of
+    several)."""
+    out = []
+    for i, f in enumerate(checked):
+        results = [s["findings"][i]["result"] for s in grid["settings"] if i < len(s["findings"])]
+        of = sum(r != "not checked" for r in results)
+        holds = sum(r == "reproduced" for r in results)
+        sens = {"holds": holds, "of": of, "verdict": verdict(holds, of), "fragile": holds == 1 and of > 1}
+        out.append({**f, "sensitivity": sens})
+    return out
+
+
+_MARK = {"reproduced": "✓", "not reproduced": "✗", "not checked": "–"}
+
+
+def sensitivity_markdown(
+    checked: list[dict[str, Any]], grid: dict[str, Any] | None, note: str = ""
+) -> list[str]:
+    """The report's sensitivity section: one row per finding, one column per partner setting
+    (✓ reproduced, ✗ not, – not checked), and the verdict; the settings listed below the table.
+    Without a grid, the section is only ``note`` (why it was not run), or nothing."""
+    if grid is None:
+        return ["", "## Sensitivity to the simulated partner", "", note] if note else []
+    settings = grid["settings"]
+    design = f"{grid['participants']} participants x {grid['trials']} trials per setting"
+    lines = [
+        "",
+        "## Sensitivity to the simulated partner",
+        "",
+        f"Every finding re-checked at {len(settings)} settings of the simulated partner ({design}; "
+        "knobs are multipliers of the population's values, 1 the default). A finding that holds in "
+        "only one setting is fragile.",
+        "",
+        "| finding | here | "
+        + " | ".join(f"S{j}" for j in range(1, len(settings) + 1))
+        + " | across settings |",
+        "|---|---|" + "---|" * len(settings) + "---|",
+    ]
+    for i, f in enumerate(checked):
+        marks = [_MARK[s["findings"][i]["result"]] if i < len(s["findings"]) else "–" for s in settings]
+        sens = f.get("sensitivity", {})
+        lines.append(
+            f"| {f['claim']} | {f['result']} | " + " | ".join(marks) + f" | {sens.get('verdict', '')} |"
+        )
+    lines += ["", "Settings:", ""]
+    lines += [f"- S{j}: {s['label']}" for j, s in enumerate(settings, 1)]
     return lines

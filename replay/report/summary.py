@@ -27,10 +27,14 @@ class Cell:
     ci_high: float
 
 
-def per_unit(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
+def per_unit(df: pd.DataFrame, unit: str = "participant") -> tuple[pd.DataFrame, str]:
     """Values averaged per (unit, pipeline, metric): the unit is the participant when there
-    are several, else the log (a single person's trials are then the paired units)."""
-    unit = "participant" if df["participant"].nunique(dropna=True) > 1 else "log_id"
+    are several, else the log (a single person's trials are then the paired units);
+    ``unit="trial"`` (a study's ``[analysis] unit``) keeps every trial's row, paired by log."""
+    if unit not in ("participant", "trial"):
+        raise ValueError(f"unit must be 'participant' or 'trial', not {unit!r}")
+    if unit == "trial" or df["participant"].nunique(dropna=True) <= 1:
+        unit = "log_id"
     keyed = df.assign(unit=df[unit].astype(str))
     agg = keyed.groupby(["metric", "pipeline", "unit"], sort=True)["value"].mean().reset_index()
     return agg, unit
@@ -149,10 +153,13 @@ def _oneway_and_paired(wide: pd.DataFrame, pipelines: list[str]) -> dict[str, An
     return out
 
 
-def summarise(df: pd.DataFrame, metric_info: dict[str, dict], analysis: str = "auto") -> dict[str, Any]:
-    """Everything the report shows, as plain data (written to ``summary.json``)."""
+def summarise(
+    df: pd.DataFrame, metric_info: dict[str, dict], analysis: str = "auto", unit: str = "participant"
+) -> dict[str, Any]:
+    """Everything the report shows, as plain data (written to ``summary.json``); ``unit`` as
+    :func:`per_unit`."""
     pipelines = sorted(df["pipeline"].unique())
-    agg, unit = per_unit(df)
+    agg, unit = per_unit(df, unit)
     out: dict[str, Any] = {"unit": unit, "pipelines": pipelines, "metrics": {}}
     for metric in sorted(df["metric"].unique()):
         sub = agg[agg["metric"] == metric]

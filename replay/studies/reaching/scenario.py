@@ -31,6 +31,21 @@ DEFAULT_OBJECTS = {"A": (-0.2, 0.0, 0.05), "B": (0.0, 0.0, 0.05), "C": (0.2, 0.0
 HAND_REST = (0.0, -0.35, 0.05)
 ROBOT_HOME = (0.0, 0.45, 0.15)
 GRASP_RADIUS = 0.02  # m: an object is taken when a hand or gripper comes this close
+YIELD_M = 0.08  # m: the person turns to another object when the robot comes this close to theirs
+#: the simulated partner's knobs (multipliers of the population's values), for a study's sensitivity grid
+PARTNER = {
+    "speed": "reach speed, a multiplier of the participant's drawn reach duration (0.7-1.3 s) inverted",
+    "yield_distance": f"how near the robot may come to the object before the person turns ({YIELD_M} m x)",
+}
+
+
+def partner_knobs(partner: dict | None) -> dict[str, float]:
+    """The knobs with their defaults filled in; an unknown knob is a ValueError naming the known ones."""
+    given = dict(partner or {})
+    unknown = sorted(set(given) - set(PARTNER))
+    if unknown:
+        raise ValueError(f"reaching has no partner knob {unknown[0]!r} (its knobs: {', '.join(PARTNER)})")
+    return {k: float(given.get(k, 1.0)) for k in PARTNER}
 
 
 @dataclass(frozen=True)
@@ -43,10 +58,11 @@ class Style:
     p_change: float  # probability of a change of mind in a trial
 
 
-def participant_style(participant: int, seed: int = 0) -> Style:
+def participant_style(participant: int, seed: int = 0, speed: float = 1.0) -> Style:
+    """The participant's style; ``speed`` (a partner knob) divides the drawn reach duration."""
     rng = np.random.default_rng([seed, participant, 0xBEEF])
     return Style(
-        duration_s=float(rng.uniform(0.7, 1.3)),
+        duration_s=float(rng.uniform(0.7, 1.3)) / speed,
         curvature=float(rng.uniform(-0.05, 0.05)),
         noise_m=float(rng.uniform(0.0005, 0.002)),
         p_change=float(rng.uniform(0.1, 0.4)),
@@ -81,10 +97,13 @@ def synthesize(
     objects: dict | None = None,
     hand_hz: float = 120.0,
     hold_s: float = 0.5,
+    partner: dict | None = None,
 ) -> Log:
-    """One trial: rest, reach (perhaps changing target), hold at the object."""
+    """One trial: rest, reach (perhaps changing target), hold at the object; ``partner`` sets the
+    knobs of :data:`PARTNER`."""
     objects = dict(objects or DEFAULT_OBJECTS)
-    style = participant_style(participant, seed)
+    knobs = partner_knobs(partner)
+    style = participant_style(participant, seed, knobs["speed"])
     rng = np.random.default_rng([seed, participant, trial])
     plan = plan_trial(rng, style, objects)
     total = plan.start_s + style.duration_s + hold_s + (style.duration_s * 0.6 if plan.changed_to else 0)
@@ -128,6 +147,7 @@ def synthesize(
             "objects": {k: list(v) for k, v in sorted(objects.items())},
             "robot_home": list(ROBOT_HOME),
         },
+        **({"partner": dict(partner)} if partner else {}),
     }
     return Log.from_streams(streams, events, metadata=meta)
 
@@ -213,11 +233,12 @@ class ReachingHuman:
 
     participant: int = 1
     seed: int = 0
-    yield_m: float = 0.08
+    yield_m: float = YIELD_M
     objects: dict = field(default_factory=lambda: dict(DEFAULT_OBJECTS))
+    speed: float = 1.0  # the partner knob: a multiplier of the reach speed
 
     def reset(self, ctx: Context) -> None:
-        self.style = participant_style(self.participant, self.seed)
+        self.style = participant_style(self.participant, self.seed, self.speed)
         self.rng = ctx.rng
         self.target = sorted(self.objects)[int(self.rng.integers(len(self.objects)))]
         self.start_pos = np.array(HAND_REST)
@@ -249,7 +270,14 @@ def closed_loop_setup(metadata: dict, seed: int) -> tuple[ReachingWorld, Reachin
     task.setdefault("objects", {k: list(v) for k, v in DEFAULT_OBJECTS.items()})
     task.setdefault("robot_home", list(ROBOT_HOME))
     objects = {k: tuple(v) for k, v in task["objects"].items()}
-    human = ReachingHuman(int(metadata.get("participant", 1)), seed, objects=dict(objects))
+    knobs = partner_knobs(metadata.get("partner"))
+    human = ReachingHuman(
+        int(metadata.get("participant", 1)),
+        seed,
+        yield_m=YIELD_M * knobs["yield_distance"],
+        objects=dict(objects),
+        speed=knobs["speed"],
+    )
     return ReachingWorld(objects), human, task
 
 
@@ -259,4 +287,5 @@ SCENARIO = registry.Scenario(
     "a hand reaching for one of three objects on a table (minimum jerk)",
     synthesize,
     closed_loop_setup,
+    partner=PARTNER,
 )
