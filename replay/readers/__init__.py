@@ -156,7 +156,7 @@ def _read(path, spec, salvage, rate_hz, time_range=None) -> tuple[Log, Assembler
 
         return read_table(path, mapping=spec, rate_hz=rate_hz, salvage=salvage), None, fmt
     raw = open_raw(path, salvage=salvage, time_range=time_range)
-    asm = Assembler(raw, spec)
+    asm = Assembler(raw, spec, salvage=salvage)
     try:
         for batch in raw.batches:
             asm.add(batch)

@@ -75,8 +75,11 @@ class TopicInfo:
 class Assembler:
     """Collects decoded batches of one log; ``finish()`` gives the ``Log``."""
 
-    def __init__(self, raw: RawLog, mapping: MappingSpec | None = None) -> None:
+    def __init__(self, raw: RawLog, mapping: MappingSpec | None = None, salvage: bool = False) -> None:
         self.raw = raw
+        #: salvaging: a message that does not decode as its type is dropped alone, with a warning;
+        #: otherwise ``add`` raises ``Damaged`` and the reader reports the file as damaged
+        self.salvage = salvage
         self.spec = mapping or MappingSpec()
         self.accs: dict[str, _Acc] = {}
         self.topics: dict[str, TopicInfo] = {}
@@ -105,7 +108,13 @@ class Assembler:
             self.labels.add(batch)
             return
         rule = self.spec.rule_for_topic(conn.topic)
-        cols = self._decode(conn, batch, rule)
+        try:
+            cols = self._decode(conn, batch, rule)
+        except Damaged as exc:
+            if not self.salvage:
+                raise
+            batch = self._decodable(conn, batch, rule, exc)
+            cols = self._decode(conn, batch, rule) if len(batch) else None
         if cols is None:
             return
         name = rule.name if rule else conn.topic.lstrip("/") or conn.topic
@@ -115,6 +124,34 @@ class Assembler:
             self._add_joints(conn, batch, cols, rule, name, info)
         else:
             self._add_plain(conn, batch, cols, rule, name, info)
+
+    def _decodable(
+        self, conn: Connection, batch: RawBatch, rule: StreamRule | None, exc: Damaged
+    ) -> RawBatch:
+        """The messages of ``batch`` that decode one by one (a garbled payload in a chunk whose
+        compression has no checksum, say), with a warning counting the others, which are dropped."""
+        good = []
+        for i in range(len(batch)):
+            one = RawBatch(
+                batch.conn,
+                batch.log_time[i : i + 1],
+                batch.buf,
+                batch.starts[i : i + 1],
+                batch.sizes[i : i + 1],
+            )
+            try:
+                self._decode(conn, one, rule)
+            except Damaged:
+                continue
+            good.append(i)
+        idx = np.asarray(good, dtype=np.int64)
+        bad = np.setdiff1d(np.arange(len(batch)), idx)
+        first = int(batch.log_time[bad[0]]) if len(bad) else 0
+        self.warnings.append(
+            f"{exc.place}: {len(bad)} of {len(batch)} messages in one batch do not decode ({exc.problem}; "
+            f"the first at log time {first} ns); dropped, the other {len(idx)} kept"
+        )
+        return RawBatch(batch.conn, batch.log_time[idx], batch.buf, batch.starts[idx], batch.sizes[idx])
 
     def _decode(self, conn: Connection, batch: RawBatch, rule: StreamRule | None) -> dict | None:
         if conn.encoding not in ("cdr", "ros1", "json"):

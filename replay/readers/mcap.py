@@ -257,6 +257,52 @@ class _McapFile:
             self.counts.clear()
             self.chunk_ranges.clear()
             self.chunk_indexes.clear()
+            if self.salvage:
+                self._rescue_definitions(pos + 1, end)
+
+    def _rescue_definitions(self, start: int, end: int) -> None:
+        """Salvage after a damaged summary record: the schema and channel records still whole in the
+        rest of the summary, found by a scan. A writer puts each definition in the first chunk that
+        uses it too, but when that chunk is damaged as well, these are the only copies left, and
+        without them every later message is on an undeclared channel."""
+        self.f.seek(start)
+        data = self.f.read(max(0, end - start))
+        found, i = 0, 0
+        while i + 9 <= len(data):
+            at = min((j for j in (data.find(b"\x03", i), data.find(b"\x04", i)) if j >= 0), default=-1)
+            if at < 0 or at + 9 > len(data):
+                break
+            op, length = struct.unpack_from("<BQ", data, at)
+            body = data[at + 9 : at + 9 + length] if at + 9 + length <= len(data) else b""
+            if body and self._whole_definition(op, body):
+                b = _Buf(body, f"summary record at byte {start + at}")
+                (self.schema if op == OP_SCHEMA else self.channel)(b)
+                found += 1
+                i = at + 9 + length
+            else:
+                i = at + 1
+        if found:
+            self.warnings.append(
+                f"kept {found} schema and channel records found whole in the damaged summary"
+            )
+
+    def _whole_definition(self, op: int, body: bytes) -> bool:
+        """Whether ``body`` parses as exactly one schema (op 0x03) or channel (0x04) record, with
+        text fields that are UTF-8, an id not yet defined and nothing left over."""
+        b = _Buf(body, "")
+        try:
+            ident = b.u16()
+            if op == OP_CHANNEL:
+                b.u16()
+            texts = [b.raw(b.u32()) for _ in range(2)]
+            b.raw(b.u32())  # a schema's data, a channel's metadata map
+            if b.i != len(body) or not texts[0]:
+                return False
+            for t in texts:
+                t.decode("utf-8")
+        except (Damaged, UnicodeDecodeError):
+            return False
+        return ident not in (self.schemas if op == OP_SCHEMA else self.connections)
 
     # -- data section ----------------------------------------------------------------
     def batches(self) -> Iterator[RawBatch]:

@@ -243,10 +243,9 @@ def test_payload_that_does_not_decode_names_the_topic(tmp_path):
     _write_raw(path, CompressionType.ZSTD, True, payloads)
     with pytest.raises(LogReadError, match=r"topic /ft: message \d+: payload too short"):
         open_log(path)
-    salvaged = open_log(path, salvage=True)
-    assert 0 < len(salvaged["ft"]) < 20
-    np.testing.assert_array_equal(salvaged["ft"].column("fx"), np.arange(len(salvaged["ft"])))
-    assert any("payload too short" in w for w in salvaged.warnings)
+    salvaged = open_log(path, salvage=True)  # that message alone is dropped, the ones after it kept
+    np.testing.assert_array_equal(salvaged["ft"].column("fx"), np.delete(np.arange(20), 15))
+    assert any("payload too short" in w and "dropped, the other" in w for w in salvaged.warnings)
 
 
 def test_ros1msg_channels_in_mcap(tmp_path):

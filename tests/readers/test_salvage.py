@@ -137,10 +137,15 @@ def _bad_mcap(tmp_path, mcap_ok, kind: str, k: int = 2) -> tuple[Path, int]:
     return _damaged(tmp_path, path, f"{kind}.mcap", edit), k
 
 
-@pytest.mark.parametrize("kind", ["data", "crc", "length", "length+summary", "data+summary"])
-def test_mcap_one_damaged_chunk_keeps_all_the_others(tmp_path, mcap_ok, kind):
+@pytest.mark.parametrize(
+    "kind, k",
+    [("data", 2), ("crc", 2), ("length", 2), ("length+summary", 2), ("data+summary", 2)]
+    # the first chunk holds the only other copy of the schema and channel records
+    + [("length+summary", 0), ("data+summary", 0)],
+)
+def test_mcap_one_damaged_chunk_keeps_all_the_others(tmp_path, mcap_ok, kind, k):
     """Whatever the damage (records, CRC, record length; summary intact or not), only that chunk goes."""
-    bad, k = _bad_mcap(tmp_path, mcap_ok, kind)
+    bad, k = _bad_mcap(tmp_path, mcap_ok, kind, k)
     _, chunks = mcap_ok
     want = Counter(m for i, (_, msgs) in enumerate(chunks) if i != k for m in msgs)
     got, warnings = messages(bad, salvage=True)
@@ -156,6 +161,7 @@ def test_mcap_one_damaged_chunk_keeps_all_the_others(tmp_path, mcap_ok, kind):
         assert "found by a scan" in chunk_warnings[0]
     if kind.endswith("summary"):
         assert any("the summary is ignored" in w for w in warnings)
+        assert any("schema and channel records found whole in the damaged summary" in w for w in warnings)
 
 
 @pytest.mark.parametrize("kind", ["data", "crc", "length", "length+summary"])
@@ -512,3 +518,52 @@ def test_mcap_message_index_with_a_huge_offset_falls_back_to_walking_the_chunk(t
     for salvage in (False, True):
         got, _ = messages(bad, salvage=salvage)
         assert got == Counter(m for _, msgs in chunks for m in msgs)
+
+
+@pytest.mark.parametrize("fmt", ["bag", "mcap"])
+def test_a_payload_that_does_not_decode_drops_that_message_alone(tmp_path, fmt):
+    """A garbled message (its array length far beyond the payload: a flipped byte in a chunk whose
+    compression has no checksum) is dropped with a warning; every message after it is kept."""
+    store = get_typestore(Stores.ROS1_NOETIC if fmt == "bag" else Stores.ROS2_HUMBLE)
+    msgtype = "std_msgs/msg/Float64MultiArray"
+    Array, Layout = store.types[msgtype], store.types["std_msgs/msg/MultiArrayLayout"]
+    path = tmp_path / f"garbled.{fmt}"
+    payloads = [
+        (store.serialize_ros1 if fmt == "bag" else store.serialize_cdr)(
+            Array(layout=Layout(dim=[], data_offset=0), data=np.array([i, 0.5, 0.25])), msgtype
+        )
+        for i in range(100)
+    ]
+    if fmt == "bag":
+        with Ros1Writer(path) as w:
+            c = w.add_connection("/a", msgtype, typestore=store)
+            for i, p in enumerate(payloads):
+                w.write(c, 10**9 + i * 10**7, p)
+    else:
+        with path.open("wb") as f:  # without CRCs, as a recorder may write: nothing catches the flip
+            mw = Writer(f, compression=CompressionType.NONE, enable_crcs=False)
+            mw.start()
+            rule = "=" * 80 + "\n"
+            text = "std_msgs/MultiArrayLayout layout\nfloat64[] data\n" + rule
+            text += "MSG: std_msgs/MultiArrayLayout\nstd_msgs/MultiArrayDimension[] dim\nuint32 data_offset\n"
+            text += rule + "MSG: std_msgs/MultiArrayDimension\nstring label\nuint32 size\nuint32 stride\n"
+            sid = mw.register_schema("std_msgs/msg/Float64MultiArray", "ros2msg", text.encode())
+            cid = mw.register_channel("/a", "cdr", sid)
+            for i, p in enumerate(payloads):
+                mw.add_message(cid, 10**9 + i * 10**7, bytes(p), 10**9 + i * 10**7)
+            mw.finish()
+    data = bytearray(path.read_bytes())
+    target = bytes(payloads[40])
+    at = data.index(target)
+    n_at = target.rindex(struct.pack("<I", 3), 0, len(target) - 3 * 8)  # the float64[] length field
+    struct.pack_into("<I", data, at + n_at, 0x7FFFFFF0)
+    bad = tmp_path / f"bad.{fmt}"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(LogReadError, match="/a"):
+        open_log(bad)
+    log = open_log(bad, salvage=True)
+    values = log.streams["a"].values
+    assert values.shape[0] == 99 and 40 not in set(values[:, 0].astype(int))
+    assert set(values[:, 0].astype(int)) == set(range(100)) - {40}
+    warned = [w for w in log.warnings if "1 of" in w and "do not decode" in w]
+    assert len(warned) == 1 and f"log time {10**9 + 40 * 10**7} ns" in warned[0] and "\n" not in warned[0]
