@@ -44,6 +44,15 @@ from typing import Any, Generic, TypeVar
 
 T = TypeVar("T")
 
+
+@functools.lru_cache(maxsize=128)
+def _group_entry_points(group: str, path: tuple[str, ...]) -> tuple[Any, ...]:
+    """The installed entry points of ``group``, found once per ``sys.path``: importlib.metadata reads
+    every distribution's metadata on each call, and a study asks for its scenarios many times (a
+    package installed into a folder already on the path is seen by the next process)."""
+    return tuple(entry_points(group=group))
+
+
 GROUP_PREFIX = "hrc_replay."
 ENV_VAR = "HRC_REPLAY_PLUGINS"
 #: the module name a file plugin is imported under: a prefix, the file's stem and its path's hash
@@ -329,12 +338,12 @@ class Registry(Generic[T]):
 
     def _entry_points(self) -> dict[str, Any]:
         """Entry points that name one object (``module:attr``), by name."""
-        return {ep.name: ep for ep in entry_points(group=self.group) if ":" in ep.value}
+        return {ep.name: ep for ep in _group_entry_points(self.group, tuple(sys.path)) if ":" in ep.value}
 
     def _load_modules(self) -> None:
         """Import the entry points that name a module: it registers its objects on import (a study's
         pipelines or metrics module), so the names it holds are known only then."""
-        for ep in entry_points(group=self.group):
+        for ep in _group_entry_points(self.group, tuple(sys.path)):
             if ":" not in ep.value:
                 self._load_entry(ep)
 

@@ -257,16 +257,24 @@ def bootstrap_ci_paired(
 # --- ANOVA and its non-parametric counterpart ------------------------------------------------------
 
 
+#: Sphericity corrections ``rm_anova`` may apply where Mauchly's test rejects (p < .05).
+SPHERICITY = ("gg", "hf", "none")
+_SPHERICITY_NAMES = {"gg": "Greenhouse–Geisser", "hf": "Huynh–Feldt"}
+
+
 @dataclass(frozen=True)
 class RmAnova(_Stars):
     """One-way repeated-measures ANOVA (pingouin ``rm_anova``; subjects with a missing cell dropped).
 
     ``F``, ``df1``, ``df2``, ``p`` (uncorrected); Mauchly's ``mauchly_W``/``mauchly_p`` (1 and 1
-    with two levels, where sphericity holds trivially); Greenhouse–Geisser ``eps_gg``/``p_gg`` and
-    Huynh–Feldt ``eps_hf``/``p_hf`` (pingouin caps HF at 1, as SPSS does; R's car prints it
-    uncapped but also corrects with min(1, eps)); partial ``np2`` = SS/(SS + SS_error) and
-    generalised ``ng2`` (Bakeman 2005). ``report()`` and ``stars`` use the GG-corrected df and p
-    when Mauchly's p < .05, as most papers do.
+    with two levels, where sphericity holds trivially; pingouin ``sphericity``); Greenhouse–Geisser
+    ``eps_gg``/``p_gg`` and Huynh–Feldt ``eps_hf``/``p_hf`` (pingouin ``epsilon``; it caps HF at
+    1, as SPSS does; R's car prints it uncapped but also corrects with min(1, eps)); partial
+    ``np2`` = SS/(SS + SS_error) and generalised ``ng2`` (Bakeman 2005).
+
+    ``sphericity`` is the rule ``report()`` and ``stars`` follow: where Mauchly's p < .05, the
+    df and p corrected by Greenhouse–Geisser (``"gg"``, what most papers do, the default) or by
+    Huynh–Feldt (``"hf"``, what the co-manipulation thesis does); ``"none"`` never corrects.
     """
 
     F: float
@@ -283,27 +291,45 @@ class RmAnova(_Stars):
     ng2: float
     n_subjects: int
     k: int
+    sphericity: str = "gg"
 
     @property
     def corrected(self) -> bool:
-        return self.mauchly_p < 0.05
+        return self.sphericity != "none" and self.mauchly_p < 0.05
+
+    @property
+    def eps(self) -> float:
+        """The epsilon applied (1 when uncorrected)."""
+        if not self.corrected:
+            return 1.0
+        return self.eps_hf if self.sphericity == "hf" else self.eps_gg
+
+    @property
+    def p_used(self) -> float:
+        """The p the report gives: corrected by the rule's epsilon where Mauchly rejects."""
+        if not self.corrected:
+            return self.p
+        return self.p_hf if self.sphericity == "hf" else self.p_gg
 
     @property
     def stars(self) -> str:
-        return stars(self.p_gg if self.corrected else self.p)
+        return stars(self.p_used)
 
     def report(self) -> str:
         if self.corrected:
-            df1, df2 = self.eps_gg * self.df1, self.eps_gg * self.df2
+            df1, df2 = self.eps * self.df1, self.eps * self.df2
             return (
-                f"F({df1:.2f}, {df2:.2f}) = {self.F:.2f}, {fmt_p(self.p_gg)}, "
-                f"η²p = {self.np2:.2f} (Greenhouse–Geisser)"
+                f"F({df1:.2f}, {df2:.2f}) = {self.F:.2f}, {fmt_p(self.p_used)}, "
+                f"η²p = {self.np2:.2f} ({_SPHERICITY_NAMES[self.sphericity]})"
             )
         return f"F({self.df1}, {self.df2}) = {self.F:.2f}, {fmt_p(self.p)}, η²p = {self.np2:.2f}"
 
 
-def rm_anova(data: pd.DataFrame, dv: str, within: str, subject: str) -> RmAnova:
-    """Long-format ``data``, one row per subject × level of ``within``."""
+def rm_anova(data: pd.DataFrame, dv: str, within: str, subject: str, sphericity: str = "gg") -> RmAnova:
+    """Long-format ``data``, one row per subject × level of ``within``; ``sphericity``: the
+    correction applied where Mauchly's test rejects (``SPHERICITY``, see ``RmAnova``)."""
+    if sphericity not in SPHERICITY:
+        raise ValueError(f"sphericity must be one of {', '.join(SPHERICITY)}, not {sphericity!r}")
     kw = dict(data=data, dv=dv, within=within, subject=subject)
     with _quiet():
         aov = pg.rm_anova(**kw, correction=True, detailed=True)
@@ -321,6 +347,7 @@ def rm_anova(data: pd.DataFrame, dv: str, within: str, subject: str) -> RmAnova:
     return RmAnova(
         F, df1, df2, p, W, float(sph[4]), eps_gg, p_gg, eps_hf, p_hf, np2, float(eff["ng2"]),
         df2 // df1 + 1, df1 + 1,  # n after pingouin's listwise deletion
+        sphericity,
     )  # fmt: skip
 
 
@@ -462,6 +489,56 @@ def friedman_posthoc(
         for j in range(i + 1, len(levels))
     )
     return FriedmanPosthoc(method, p_adjust, levels, rows)
+
+
+@dataclass(frozen=True)
+class RankPairRow(_Stars):
+    """One pair of ``friedman_tukey_kramer``: mean within-subject ranks, their difference
+    ``diff`` = mean_rank_b − mean_rank_a, its standard error ``se``, the studentized range
+    statistic ``q`` and its family-wise ``p``."""
+
+    a: str
+    b: str
+    mean_rank_a: float
+    mean_rank_b: float
+    diff: float
+    se: float
+    q: float
+    p: float
+
+    def report(self) -> str:
+        return f"{self.b}-{self.a}: Δrank = {self.diff:.2f}, {fmt_p(self.p)}"
+
+
+def friedman_tukey_kramer(data: pd.DataFrame, dv: str, within: str, subject: str) -> list[RankPairRow]:
+    """Tukey–Kramer comparisons of the mean ranks after a Friedman test, as MATLAB's
+    ``multcompare`` does on ``friedman``'s stats (its default ``"tukey-kramer"``).
+
+    Each subject's values are ranked across the levels (ties get their mean rank,
+    ``scipy.stats.rankdata``); for levels a and b, the difference of the mean ranks over the n
+    subjects has the standard error ``se = sqrt(2 σ² / n)`` with σ² = Σ (r − (k + 1)/2)² /
+    (n (k − 1)), the ranks' variance (k(k + 1)/12 without ties); ``q = |diff| √2 / se`` is
+    referred to the studentized range distribution of k means with infinite df
+    (``scipy.stats.studentized_range.sf``). Without ties this equals the Nemenyi test
+    (``friedman_posthoc``); a test checks that. Subjects with a missing level are dropped."""
+    wide = data.pivot_table(index=subject, columns=within, values=dv, aggfunc="mean").dropna()
+    levels = [str(c) for c in wide.columns]
+    n, k = wide.shape
+    if n < 2 or k < 2:
+        raise ValueError("friedman_tukey_kramer needs at least 2 subjects and 2 levels")
+    r = ss.rankdata(wide.to_numpy(dtype=float), axis=1)
+    mean_rank = r.mean(axis=0)
+    sigma2 = float(((r - (k + 1) / 2.0) ** 2).sum() / (n * (k - 1)))
+    se = float(np.sqrt(2.0 * sigma2 / n))
+    rows = []
+    for i in range(k):
+        for j in range(i + 1, k):
+            diff = float(mean_rank[j] - mean_rank[i])
+            q = abs(diff) * np.sqrt(2.0) / se if se > 0 else 0.0
+            p = float(ss.studentized_range.sf(q, k, np.inf)) if se > 0 else 1.0
+            ranks_ij = float(mean_rank[i]), float(mean_rank[j])
+            rows.append(RankPairRow(levels[i], levels[j], *ranks_ij, diff, se, float(q), min(p, 1.0)))
+    return rows
 
 
 # --- mixed models ----------------------------------------------------------------------------------

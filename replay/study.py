@@ -251,7 +251,7 @@ TOP_KEYS = (
 )  # fmt: skip
 FINDING_KEYS = (
     "claim", "metric", "pipeline", "rank", "above", "below", "above_metric", "pipelines",
-    "significant", "source",
+    "pooled", "significant", "source",
 )  # fmt: skip
 
 
@@ -402,6 +402,7 @@ def _finding(source: str, i: int, table: dict[str, Any]) -> dict[str, Any]:
         c.text("above_metric")
         if not c.texts("pipelines"):
             raise c.fail("pipelines", "missing: the pipelines whose two metrics are compared")
+        c.get("pooled", bool)
     else:
         c.get("significant", bool)
     c.text("source")

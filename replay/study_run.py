@@ -135,7 +135,6 @@ def run_study(
     configuration and code (the co-transport policies do); ``retrain`` removes ``out/train`` first.
     A study with a ``[sensitivity]`` grid runs it first (:func:`run_sensitivity`) when its design is
     not shrunk, or when ``sensitivity`` is True; False never runs it."""
-    from .report.compare import run_comparison
 
     s = get_study(study)
     out = Path(out)
@@ -181,23 +180,39 @@ def run_study(
             )
     if s.logs is None:
         logs = write_trials(s.spec(s.scenario), n_p, n_t, out / "logs", s.condition, first=s.first_trial)
+    how = {"executor": executor, "workers": workers, "scheduler": scheduler, "progress": progress}
+    return _compare(s, logs, out, design, params, how, mapping)
+
+
+def _compare(
+    s: Study,
+    logs: list[Path],
+    out: Path,
+    design: dict[str, Any],
+    params: dict[str, dict[str, Any]],
+    how: dict[str, Any],
+    mapping: Path | None = None,
+    report: bool = True,
+) -> tuple[Path, Path]:
+    """``run_comparison`` of the study's pipelines over ``logs``; ``how`` holds the executor,
+    workers, scheduler and progress."""
+    from .report.compare import run_comparison
+
     return run_comparison(
         logs,
         s.pipeline_names(),
         out,
         seeds=s.seeds,
         closed_loop=s.closed_loop,
-        executor=executor,
-        workers=workers,
-        scheduler=scheduler,
         design=design,
-        progress=progress,
         params=params,
         metrics_chosen=[s.spec(m) for m in s.metrics] or None,  # specs from the study file's folder
         # synthesised logs name their registered scenario; a spec, or the user's own logs, need it
         # named (the spec travels to every worker)
         scenario=s.spec(s.scenario) if s.closed_loop and (s.logs or is_spec(s.scenario)) else "",
         mapping=mapping,
+        report=report,
+        **how,
     )
 
 
@@ -270,7 +285,7 @@ def run_sensitivity(
 
     from .atomic import write_text_atomic
     from .report import findings
-    from .report.compare import run_comparison
+    from .report.compare import pooled_values
 
     assert s.sensitivity is not None
     grid = s.sensitivity
@@ -285,23 +300,11 @@ def run_sensitivity(
         logs = write_trials(
             s.spec(s.scenario), p, t, folder / "logs", s.condition, first=s.first_trial, partner=setting
         )
-        summary_path, _ = run_comparison(
-            logs,
-            s.pipeline_names(),
-            folder,
-            seeds=s.seeds,
-            closed_loop=s.closed_loop,
-            executor=executor,
-            workers=workers,
-            scheduler=scheduler,
-            design={**_design(s, p, t, {}), "partner": setting},
-            progress=progress,
-            params=params,
-            metrics_chosen=[s.spec(m) for m in s.metrics] or None,
-            scenario=s.spec(s.scenario) if s.closed_loop and is_spec(s.scenario) else "",
-            report=False,
-        )
-        checked = findings.check_all(list(s.findings), json.loads(summary_path.read_text()))
+        how = {"executor": executor, "workers": workers, "scheduler": scheduler, "progress": progress}
+        design = {**_design(s, p, t, {}), "partner": setting}
+        summary_path, _ = _compare(s, logs, folder, design, params, how, report=False)
+        values = pooled_values(folder, list(s.findings))
+        checked = findings.check_all(list(s.findings), json.loads(summary_path.read_text()), values)
         rows.append(
             {
                 "partner": setting,

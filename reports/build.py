@@ -34,7 +34,8 @@ REDUCED = {
         "minutes at 5000 on this 2-core machine); every other part of the design is the preset's",
     ),
 }
-KEEP = ("metrics.parquet", "design.json", "questionnaire.csv", "scales.toml")  # metrics.csv: the same rows
+#: metrics.csv holds the same rows as metrics.parquet; sensitivity.json the partner grid's findings
+KEEP = ("metrics.parquet", "design.json", "questionnaire.csv", "scales.toml", "sensitivity.json")
 KEEP_TRAIN = ("table43.md", "openloop.md", "openloop.json")
 
 
@@ -83,10 +84,12 @@ def readme(built: list[dict]) -> str:
         "the published ones: `<study>/report.md` (and `.html`, `figures/`), `summary.json`,",
         "`findings.json` and the results they are built from (`metrics.parquet`, `design.json`).",
         "The test suite rebuilds the fastest one (assembly) and checks that its `metrics.parquet` is",
-        "the committed one, byte for byte.",
+        'the committed one, byte for byte. "Across partner settings" is the study\'s sensitivity grid:',
+        "the finding re-checked with other settings of the simulated person (each report's section",
+        '"Sensitivity to the simulated partner" lists them).',
         "",
-        "| study | finding | holds here | source |",
-        "|---|---|---|---|",
+        "| study | finding | holds here | across partner settings | source |",
+        "|---|---|---|---|---|",
     ]
     for name in STUDIES:
         f = HERE / name / "findings.json"
@@ -94,7 +97,10 @@ def readme(built: list[dict]) -> str:
             continue
         for finding in json.loads(f.read_text()):
             claim, source = finding.get("claim"), finding.get("source", "")
-            lines.append(f"| [{name}]({name}/report.md) | {claim} | {finding.get('result')} | {source} |")
+            across = finding.get("sensitivity", {}).get("verdict", "not run")
+            lines.append(
+                f"| [{name}]({name}/report.md) | {claim} | {finding.get('result')} | {across} | {source} |"
+            )
     lines += ["", "Designs:", ""]
     for b in built:
         lines.append(

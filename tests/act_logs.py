@@ -3,7 +3,8 @@
 A point object (the shared load) moves in the table plane under pure admittance
 (m·dv/dt = F_xy − b·v) while a "person" pushes it toward targets that switch twice per trial,
 with a PD force (saturated) plus sensor noise. Streams follow the log contract of
-docs/spec: ``human/wrench`` at 1 kHz (world frame, N and N·m), ``robot/state`` at 100 Hz
+docs/spec: ``human/wrench`` and ``robot/wrench`` (the wrist sensor the policies read; here the
+same push with its own noise) at 1 kHz (world frame, N and N·m), ``robot/state`` at 100 Hz
 (x y z and the first two columns of R(world←ee), a slow yaw) and, on request, ``camera/top``
 at 15 Hz (a 24×24 blob image). Force leads motion, so force history predicts future positions.
 """
@@ -45,8 +46,12 @@ def make_log(
     t_ns = np.arange(n, dtype=np.int64) * 1_000_000
     wrench = np.zeros((n, 6))
     wrench[:, :2] = force
-    wrench += rng.normal(0.0, 0.3, size=(n, 6))  # the F/T sensor's noise
-    streams = [Stream("human/wrench", t_ns, wrench, WRENCH_COLUMNS, WRENCH_UNITS, "world")]
+    sensed = wrench + rng.normal(0.0, 0.3, size=(n, 6))
+    wrench += rng.normal(0.0, 0.3, size=(n, 6))
+    streams = [
+        Stream("human/wrench", t_ns, wrench, WRENCH_COLUMNS, WRENCH_UNITS, "world"),
+        Stream("robot/wrench", t_ns, sensed, WRENCH_COLUMNS, WRENCH_UNITS, "world"),
+    ]
     k = np.arange(0, n, 10)
     yaw = 0.2 * np.sin(0.5 * t_ns[k] * 1e-9 + trial)
     c, s = np.cos(yaw), np.sin(yaw)

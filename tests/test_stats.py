@@ -319,3 +319,49 @@ def test_mixed_model_random_slopes():
     eff = next(f for f in res.fixed if f.term != "Intercept")
     # condition is coded alphabetically: assist is the reference, so the effect is -1
     assert abs(eff.estimate + 1.0) < 3 * eff.se and eff.p < 0.001
+
+
+def test_rm_anova_huynh_feldt_rule_bushtucker():
+    # the same SPSS output (Field 2009): Mauchly rejects (p = .047), so the thesis's rule corrects
+    # by Huynh–Feldt (eps .666): F(2.00, 13.98) = 3.79, p = .048, significant where GG's p = .063 is not
+    res = st.rm_anova(long(BUSHTUCKER), "y", "cond", "subject", sphericity="hf")
+    assert res.corrected and res.eps == pytest.approx(0.666, abs=5e-4)
+    assert res.p_used == pytest.approx(0.048, abs=5e-4) and res.stars == "*"
+    assert res.report().startswith("F(2.00, 13.98) = 3.79, p = .048") and res.report().endswith(
+        "(Huynh–Feldt)"
+    )
+    none = st.rm_anova(long(BUSHTUCKER), "y", "cond", "subject", sphericity="none")
+    assert not none.corrected and none.p_used == pytest.approx(0.026, abs=5e-4)
+    assert st.rm_anova(long(BUSHTUCKER), "y", "cond", "subject").sphericity == "gg"  # the default
+    with pytest.raises(ValueError, match="sphericity must be one of gg, hf, none"):
+        st.rm_anova(long(BUSHTUCKER), "y", "cond", "subject", sphericity="lb")
+    # where Mauchly does not reject, no rule corrects
+    sleep = st.rm_anova(long(np.c_[SLEEP1, SLEEP2]), "y", "cond", "subject", sphericity="hf")
+    assert not sleep.corrected and sleep.p_used == sleep.p
+
+
+def test_friedman_tukey_kramer_on_ranks():
+    rng = np.random.default_rng(3)
+    y = rng.normal(size=(15, 4)) + [0.0, 0.2, 1.0, 2.0]
+    data = long(y, ["a", "b", "c", "d"])
+    rows = st.friedman_tukey_kramer(data, "y", "cond", "subject")
+    assert [(r.a, r.b) for r in rows] == [
+        ("a", "b"),
+        ("a", "c"),
+        ("a", "d"),
+        ("b", "c"),
+        ("b", "d"),
+        ("c", "d"),
+    ]
+    ranks = ss.rankdata(y, axis=1).mean(axis=0)
+    assert rows[2].diff == pytest.approx(ranks[3] - ranks[0])
+    # no ties: sigma² = k(k+1)/12, and the p values equal the Nemenyi test's (scikit-posthocs)
+    assert rows[0].se == pytest.approx(np.sqrt(2 * (4 * 5 / 12) / 15))
+    nem = st.friedman_posthoc(data, "y", "cond", "subject").matrix
+    for r in rows:
+        assert r.p == pytest.approx(nem[r.a][r.b], abs=2e-3), (r.a, r.b)
+    assert rows[2].p < 0.001 and rows[0].p > 0.2  # a far from d, near b
+    # ties within a subject take the mean rank and shrink sigma²
+    tied = long(np.array([[1.0, 1.0, 2.0, 3.0]] * 6), ["a", "b", "c", "d"])
+    t = st.friedman_tukey_kramer(tied, "y", "cond", "subject")
+    assert t[0].diff == 0 and t[0].p == pytest.approx(1.0) and t[0].se < np.sqrt(2 * (20 / 12) / 6)

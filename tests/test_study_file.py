@@ -38,7 +38,11 @@ def test_every_shipped_file_is_an_entry_point():
 
 def test_params_and_training_are_as_the_presets_had_them():
     study = get_study("comanipulation")
-    assert study.params() == {"comanip-ml": {"vote": 10}, "comanip-rb": {"vote": 10}}
+    assert study.params() == {
+        "comanip-ml": {"vote": 10, "features": "all"},
+        "comanip-rb": {"vote": 10, "variant": "thesis"},  # the thesis's rule set (issue #17)
+    }
+    assert study.analysis == "rm-anova-hf" and study.sensitivity is not None
     assert study.training is not None and study.training.step.endswith(":train_comanipulation")
     assert get_study("cotransport").first_trial == 101
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -196,3 +197,35 @@ def test_trial_rows_are_the_paired_units_when_the_study_says_so(tmp_path):
     assert {c["n"] for c in summary["metrics"]["task_completion_time"]["cells"]} == {4}
     design = json.loads((tmp_path / "out" / "design.json").read_text())
     assert design["unit"] == "trial"
+
+
+def test_a_pooled_finding_tests_every_run_of_the_pipelines_by_welch():
+    import pandas as pd
+    from scipy import stats as st
+
+    rng = np.random.default_rng(3)
+    robot, human = rng.normal(60, 10, 30), rng.normal(10, 8, 30)
+    rows = [
+        {"pipeline": ("a", "b")[i % 2], "metric": m, "value": v}
+        for m, vals in (("robot_idle_pct", robot), ("human_idle_pct", human))
+        for i, v in enumerate(vals)
+    ]
+    finding = {"claim": "robots idle more", "metric": "robot_idle_pct", "above_metric": "human_idle_pct"}
+    finding |= {"pipelines": ["a", "b"], "pooled": True}
+    got = findings.check(finding, {"metrics": {}}, pd.DataFrame(rows))
+    df = st.ttest_ind(robot, human, equal_var=False).df
+    assert (
+        got["result"] == "reproduced"
+        and f"Welch t({df:.2f})" in got["detail"]
+        and "30 and 30 runs" in got["detail"]
+    )
+    flipped = findings.check(
+        {**finding, "metric": "human_idle_pct", "above_metric": "robot_idle_pct"}, {}, pd.DataFrame(rows)
+    )
+    assert flipped["result"] == "not reproduced"
+    assert findings.check(finding, {}, None)["result"] == "not checked"
+    with pytest.raises(StudyError, match=r"findings\[1\].pooled: must be true or false"):
+        base = {"name": "x", "scenario": "reaching", "participants": 1, "trials": 1}
+        study_from_dict(
+            {**base, "pipelines": [{"name": "a"}], "findings": [{**finding, "pooled": 1}]}, "f.toml"
+        )

@@ -65,7 +65,9 @@ def train(
         list[str], typer.Argument(help="Logs, directories or globs of logs, or one feature table (.parquet).")
     ],
     out: Annotated[Path, typer.Option(help="Directory for the training report and the model files.")],
-    models: Annotated[str, typer.Option(help="Comma-separated: rf, svm, mlp, rules.")] = "rf,svm,mlp,rules",
+    models: Annotated[
+        str, typer.Option(help="Comma-separated: rf, svm, mlp, rules, rules-thesis.")
+    ] = "rf,svm,mlp,rules",
     feature_set: Annotated[
         str, typer.Option("--features", help="all (30) or force (the 15 force features).")
     ] = "all",

@@ -5,13 +5,19 @@
 - ``svm``: SVC on standardised features, C 0.1, 1 or 10; a polynomial kernel of degree 3, 4 or
   5, or an RBF kernel; gamma "scale" or "auto" (3 × (3 + 1) × 2 = 24 configurations).
 - ``mlp``: MLPClassifier on standardised features, layer sizes from (3, 3) up to
-  (32, 16, 16, 8); the study names the two ends, we take six shapes in between that double
-  the width or add a layer at a time: (3, 3), (8, 8), (16, 8), (16, 16, 8), (32, 16, 8),
-  (32, 16, 16, 8). Trained by L-BFGS, at most 75 iterations, which scikit-learn recommends
-  for small training sets: on the ~1500 rows we cross-validate on, on the study preset's
-  training table, it reaches Adam's accuracy (within a point) at a third of Adam's time, and
-  75 iterations lose less than a point against 300 at a quarter of the time.
-- ``rules``: the RuleClassifier, its thresholds derived from the training histograms.
+  (32, 16, 16, 8). The thesis's grid has 8 shapes; this repository records only those two ends
+  (issue #5: "(3,3) … (32,16,16,8)"), so the other shapes are ours, not the thesis's: six in all,
+  doubling the width or adding a layer at a time: (3, 3), (8, 8), (16, 8), (16, 16, 8),
+  (32, 16, 8), (32, 16, 16, 8). The thesis's missing five (issue #17 counts 3 of its 8 among
+  ours, without saying which) are to be added when its text is at hand. Trained by L-BFGS,
+  at most 75 iterations, which scikit-learn recommends for small training sets: on the ~1500
+  rows we cross-validate on, on the study preset's training table, it reached Adam's accuracy
+  (within a point) at a third of Adam's time, and 75 iterations lost less than a point against
+  300 at a quarter of the time (measured with the previous sensing).
+- ``rules``: the RuleClassifier, its thresholds derived from the training histograms (the
+  ``fitted`` variant, this project's);
+- ``rules-thesis``: the RuleClassifier's ``thesis`` variant, the study's published WH thresholds
+  (negotiation xy > 0.90, team xy > 0.95) with the CD/CP threshold derived (see rules.py).
 
 ``grid="quick"`` takes one configuration per family (marked below), for a smoke run.
 Every random estimator gets the run's seed, so the same data give the same models.
@@ -23,8 +29,14 @@ from typing import Any
 
 from sklearn.model_selection import ParameterGrid
 
-FAMILIES = ("rf", "svm", "mlp", "rules")
-NAMES = {"rf": "Random forest", "svm": "SVM", "mlp": "MLP", "rules": "Rule-based"}
+FAMILIES = ("rf", "svm", "mlp", "rules", "rules-thesis")
+NAMES = {
+    "rf": "Random forest",
+    "svm": "SVM",
+    "mlp": "MLP",
+    "rules": "Rule-based",
+    "rules-thesis": "Rule-based (thesis's WH thresholds)",
+}
 
 MLP_LAYERS = ((3, 3), (8, 8), (16, 8), (16, 16, 8), (32, 16, 8), (32, 16, 16, 8))
 
@@ -36,6 +48,7 @@ GRIDS: dict[str, list[dict[str, list[Any]]]] = {
     ],
     "mlp": [{"hidden_layer_sizes": list(MLP_LAYERS)}],
     "rules": [{}],
+    "rules-thesis": [{}],
 }
 
 QUICK: dict[str, dict[str, Any]] = {
@@ -43,6 +56,7 @@ QUICK: dict[str, dict[str, Any]] = {
     "svm": {"C": 10.0, "gamma": "scale", "kernel": "rbf"},
     "mlp": {"hidden_layer_sizes": (16, 8)},
     "rules": {},
+    "rules-thesis": {},
 }
 
 
@@ -92,11 +106,12 @@ def make_estimator(family: str, params: dict[str, Any], seed: int = 0, feature_n
         p["hidden_layer_sizes"] = tuple(p["hidden_layer_sizes"])
         mlp = MLPClassifier(solver="lbfgs", max_iter=75, random_state=seed, **p)
         return Pipeline([("scale", StandardScaler()), ("mlp", mlp)])
-    if family == "rules":
+    if family in ("rules", "rules-thesis"):
         from .rules import RuleClassifier
 
         names = None if feature_names is None else tuple(feature_names)
-        return RuleClassifier(feature_names=names, **params)
+        variant = "thesis" if family == "rules-thesis" else "fitted"
+        return RuleClassifier(feature_names=names, variant=variant, **params)
     raise ValueError(f"unknown model family {family!r}; known: {', '.join(FAMILIES)}")
 
 

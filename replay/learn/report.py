@@ -10,7 +10,8 @@
 - ``importances.csv``, ``importance_groups.csv``, ``importances.png``: the random forest's
   impurity importances, per feature and summed by plane, force/torque and dyadic/individual;
 - ``reduction.md`` / ``reduction.csv``: the 30 → 15 reduction (torque features dropped);
-- ``models/<model>.skops`` (and ``models/rules.json``, the rule thresholds);
+- ``models/<model>.skops`` (and ``models/rules.json``, ``models/rules-thesis.json``, the rule
+  thresholds);
 - ``summary.json``: everything above as data, with the design and provenance;
 - ``report.md``: the tables and figures on one page.
 
@@ -126,8 +127,10 @@ def _notes(summary: dict[str, Any]) -> list[str]:
         f"({len(summary['feature_names'])}), version {summary['feature_version']}; seed {summary['seed']}.",
         "Scores: the mean accuracy over the cross-validation schemes "
         + ", ".join(summary["schemes"])
-        + " (kfold-K: shuffled K-fold; subject-K: K folds by participant; trial-K: K folds by trial).",
-        "Per-class accuracy: the share of the class's rows predicted right out of fold, "
+        + " (kfold-K: shuffled K-fold; subject-N: trained on N participants, tested on the others; "
+        "trial-T: trained on T trial numbers, tested on the other trials; a subset scheme pools "
+        "its seeded draws).",
+        "Per-class accuracy: the share of the class's rows predicted right on held-out rows, "
         "averaged over the schemes.",
     ]
     fams = [summary["families"][f] for f in summary["models"]]
@@ -194,9 +197,10 @@ def write_report(result: dict[str, Any], out: str | Path) -> list[Path]:
         n_cfg = len(info["configs"])
         acc = _pct(info["accuracy"])
         md.append(f"- **{info['name']}**: {info['best_label']} (best of {n_cfg}), CV accuracy {acc} %")
-        if fam == "rules":
+        if fam in ("rules", "rules-thesis"):
             th = ", ".join(f"{k} > {v:.3f}" for k, v in info["thresholds"].items())
-            md[-1] += f"; thresholds derived on all rows: {th}"
+            how = "derived on all rows" if fam == "rules" else "WH published, CD/CP derived on all rows"
+            md[-1] += f"; thresholds ({how}): {th}"
     md += ["", "## Confusion matrices (out of fold, summed over the CV schemes)", ""]
     for fam in summary["models"]:
         info = summary["families"][fam]
@@ -278,10 +282,10 @@ def write_report(result: dict[str, Any], out: str | Path) -> list[Path]:
         path = save_model(out / "models" / f"{fam}.skops", est, result["feature_names"], meta)
         written.append(path)
         md.append(f"- `models/{fam}.skops`: {info['name']}, {info['best_label']}")
-        if fam == "rules":
-            with atomic_path(out / "models" / "rules.json") as tmp:
+        if fam in ("rules", "rules-thesis"):
+            with atomic_path(out / "models" / f"{fam}.json") as tmp:
                 est.save_json(tmp)
-            written.append(out / "models" / "rules.json")
+            written.append(out / "models" / f"{fam}.json")
     md.append("")
     put("summary.json", json.dumps(summary, indent=2, sort_keys=True, allow_nan=False) + "\n")
     put("report.md", "\n".join(md))

@@ -25,6 +25,17 @@ negotiation_cd with CD against CP. The separate thresholds are simpler to read b
 that WH needs both tests: on the study preset's training table (ten CVs) they let most CD
 windows pass as WH (CD recall 15 %, total 78 %), the joint ones get CD 45 %, total 80 %.
 
+Two variants (``variant``):
+
+- ``"fitted"`` (this project's): all three thresholds derived from the training histograms as
+  above;
+- ``"thesis"``: the study's WH test with its published thresholds, negotiation efficiency in xy
+  above 0.90 and team efficiency in xy above 0.95 (issue #5), kept as declared; only the CD/CP
+  threshold ``negotiation_cd`` is derived (``best_split`` of CD against CP, Youden's J). The
+  thesis's rule set reads five features; issue #5 records only these two and their thresholds,
+  so the CD/CP step here is ours (the negotiation efficiency, as in the fitted variant), not the
+  thesis's, and the other three features are missing.
+
 Before ``fit`` the declared thresholds are used, so ``RuleClassifier().predict_one(x)`` works
 as the plain rule. ``predict_one`` is pure Python (a few index look-ups and comparisons), for
 the 125 Hz loop. Thresholds go to and from JSON with ``to_json``/``from_json``.
@@ -44,6 +55,9 @@ PATTERNS = ("WH", "CD", "CP")
 WH, CD, CP = 0, 1, 2
 
 THRESHOLDS = ("negotiation_wh", "team_wh", "negotiation_cd")
+VARIANTS = ("fitted", "thesis")
+#: The study's WH thresholds (issue #5): negotiation efficiency xy > 0.90, team efficiency xy > 0.95.
+THESIS_WH = {"negotiation_wh": 0.90, "team_wh": 0.95}
 
 
 def encode_labels(y) -> np.ndarray:
@@ -162,6 +176,7 @@ class RuleClassifier(ClassifierMixin, BaseEstimator):
         derive: bool = True,
         method: str = "joint",
         bins: int = 100,
+        variant: str = "fitted",
     ) -> None:
         self.negotiation_wh = negotiation_wh
         self.team_wh = team_wh
@@ -172,6 +187,7 @@ class RuleClassifier(ClassifierMixin, BaseEstimator):
         self.derive = derive
         self.method = method
         self.bins = bins
+        self.variant = variant
 
     # -- columns and thresholds ------------------------------------------------------------
     def _names(self) -> tuple[str, ...]:
@@ -209,7 +225,14 @@ class RuleClassifier(ClassifierMixin, BaseEstimator):
         self.n_features_in_ = X.shape[1]
         i, j = self.columns_
         th = {k: float(getattr(self, k)) for k in THRESHOLDS}
-        if self.derive and self.method == "joint":
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, not {self.variant!r}")
+        if self.variant == "thesis":
+            th.update(THESIS_WH)  # published, never derived
+            cd, cp = yi == CD, yi == CP
+            if self.derive and cd.any() and cp.any():
+                th["negotiation_cd"] = best_split(X[cd, i], X[cp, i], self.bins)
+        elif self.derive and self.method == "joint":
             th = joint_thresholds(X[:, i], X[:, j], yi, self.bins)
         elif self.derive and self.method == "separate":
             wh = yi == WH

@@ -8,19 +8,20 @@ model family (``rf``, ``svm``, ``mlp``, ``rules``):
 1. scores every configuration of its grid (replay/learn/grids.py) by the mean accuracy over
    the cross-validation schemes (replay/learn/cv.py: ten, or three with ``grid="quick"``);
 2. takes the best (the first in grid order among equal scores) and reports its per-class
-   accuracy (the share of each class's rows predicted right, out of fold, averaged over the
+   accuracy (the share of each class's held-out rows predicted right, averaged over the
    schemes) and total accuracy (the CV score): the rows of the study's Table 4.3; and its
-   confusion matrix (out-of-fold counts summed over the schemes);
+   confusion matrix (held-out counts summed over the schemes);
 3. refits it on the training rows and keeps the model;
 4. for the random forest, its impurity importances, summed by plane, kind and role;
 5. with ``features="all"``, the 30 → 15 reduction: the best configurations scored again on
    the 15 force features only (the torque features dropped), with the same folds.
 
 Feasibility: the study's table (8 participants × 32 trials × ~20 s, ~32 000 windows of
-0.16 s) times 42 configurations × 110 folds is too much for a small machine, and consecutive
-windows of a trial are nearly the same sample anyway. So each family is cross-validated on a
-seeded random subset of at most ``CV_ROWS[family]`` rows (the same subset for all its
-configurations, folds drawn on it), and SVM and MLP are refitted on at most
+0.16 s) times 42 configurations × 41 fits (23 K-fold folds, 6 subset schemes × 3 draws) is
+too much for a small machine, and consecutive windows of a trial are nearly the same sample
+anyway. So each family is cross-validated on a seeded random subset of at most
+``CV_ROWS[family]`` rows (the same subset for all its configurations, folds drawn on it), and
+SVM and MLP are refitted on at most
 ``REFIT_ROWS[family]`` rows; the report says which sizes were used. All randomness comes from
 ``seed`` and every fit runs single-threaded, so the same table gives the same files whatever
 ``n_jobs`` is.
@@ -42,9 +43,11 @@ from .grids import FAMILIES, NAMES, config_label, configs, make_estimator
 from .rules import PATTERNS, encode_labels
 
 #: Rows each family is cross-validated on (None: all); see the module text.
-CV_ROWS: dict[str, int | None] = {"rf": 2000, "svm": 1000, "mlp": 1500, "rules": None}
+CV_ROWS: dict[str, int | None] = {"rf": 2000, "svm": 1000, "mlp": 1500, "rules": None, "rules-thesis": None}
 #: Rows the best configuration is refitted on (None: all).
-REFIT_ROWS: dict[str, int | None] = {"rf": None, "svm": 8000, "mlp": 8000, "rules": None}
+REFIT_ROWS: dict[str, int | None] = {
+    "rf": None, "svm": 8000, "mlp": 8000, "rules": None, "rules-thesis": None,
+}  # fmt: skip
 
 
 def _feature_names(features: str) -> tuple[str, ...]:
@@ -114,12 +117,13 @@ def _confusion(y: np.ndarray, pred: np.ndarray) -> np.ndarray:
     return m
 
 
-#: Folds per parallel task: small enough to spread a 26-fold scheme over the workers.
+#: Folds per parallel task: small enough to spread an 8-fold scheme over the workers.
 CHUNK = 4
 
 
-def _cv(fam, cfgs, seed, names, X, y, schemes_folds, n_jobs) -> list[list[np.ndarray]]:
-    """Out-of-fold predictions (all rows) per configuration and scheme, in order."""
+def _cv(fam, cfgs, seed, names, X, y, schemes_folds, n_jobs) -> list[list[tuple[np.ndarray, np.ndarray]]]:
+    """Per configuration and scheme: (tested row indices, their predictions), all folds or
+    draws pooled in order (a training-subset scheme may test a row once per draw)."""
     tasks = [
         (ci, si, folds[a : a + CHUNK])
         for ci in range(len(cfgs))
@@ -133,11 +137,17 @@ def _cv(fam, cfgs, seed, names, X, y, schemes_folds, n_jobs) -> list[list[np.nda
         from joblib import Parallel, delayed
 
         done = Parallel(n_jobs=n_jobs, max_nbytes="64K")(delayed(_out_of_fold)(*a) for a in args)
-    preds = [[np.full(len(y), -1, dtype=np.int8) for _ in schemes_folds] for _ in cfgs]
+    parts: list[list[list]] = [[[] for _ in schemes_folds] for _ in cfgs]
     for (ci, si, chunk), got in zip(tasks, done, strict=True):
         for (_, te), p in zip(chunk, got, strict=True):
-            preds[ci][si][te] = p
-    return preds
+            parts[ci][si].append((te, p))
+    return [
+        [
+            (np.concatenate([te for te, _ in ps]), np.concatenate([p for _, p in ps]).astype(np.int8))
+            for ps in per_scheme
+        ]
+        for per_scheme in parts
+    ]
 
 
 def train_models(
@@ -211,14 +221,14 @@ def train_models(
         all_preds = score(fam, cfgs, names)
         rows = []
         for p, preds in zip(cfgs, all_preds, strict=True):
-            accs = [float((pr == ys).mean()) for pr in preds]
+            accs = [float((pr == ys[te]).mean()) for te, pr in preds]
             rows.append(
                 {"params": p, "label": config_label(p), "schemes": accs, "mean": float(np.mean(accs))}
             )
         best_i = int(np.argmax([r["mean"] for r in rows]))  # the first of equal scores
         best, preds = rows[best_i], all_preds[best_i]
-        per_class = np.nanmean([_per_class(ys, pr) for pr in preds], axis=0)
-        conf = sum(_confusion(ys, pr) for pr in preds)
+        per_class = np.nanmean([_per_class(ys[te], pr) for te, pr in preds], axis=0)
+        conf = sum(_confusion(ys[te], pr) for te, pr in preds)
         # refit on the training rows
         refit = _subset(len(data), refit_caps.get(fam), seed)
         est = _refit(fam, best["params"], seed, names, X[refit], y[refit])
@@ -235,7 +245,7 @@ def train_models(
             "cv_rows": len(plans[fam]["rows"]),
             "refit_rows": len(refit),
         }
-        if fam == "rules":
+        if fam in ("rules", "rules-thesis"):
             info["thresholds"] = dict(est.thresholds_)
         if fam == "rf":
             info["importances"] = importances(est, names)
@@ -255,7 +265,7 @@ def train_models(
         for fam in models:
             preds = score(fam, [families[fam]["best_params"]], FORCE_FEATURE_NAMES)[0]
             ys = y[plans[fam]["rows"]]
-            accs = [float((pr == ys).mean()) for pr in preds]
+            accs = [float((pr == ys[te]).mean()) for te, pr in preds]
             red["models"][fam] = {
                 "schemes": accs,
                 "accuracy": float(np.mean(accs)),

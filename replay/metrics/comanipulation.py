@@ -224,3 +224,38 @@ def pattern_cd_cp_confusion(run: Run) -> float:
         return float("nan")
     other = 3 - truth[conflict]  # CD (1) <-> CP (2)
     return float((pred[conflict] == other).mean())
+
+
+def _damping_and_truth(run: Run) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(damping N·s/m, true pattern index, the rendered b_a) on the run's control ticks that have a
+    ground truth (>= 0), from the pipeline's ``debug/damping`` and the world's ``truth/pattern``."""
+    truth = run.world.streams.get("truth/pattern")
+    damp = run.outputs.streams.get("debug/damping")
+    if truth is None or damp is None or not len(truth) or not len(damp):
+        return None
+    held = held_at(truth, damp.t_ns)[:, 0]
+    ok = np.isfinite(held) & (held >= 0)
+    if not ok.any():
+        return None
+    from ..pipelines.admittance import B_A
+
+    b_a = float((run.config.params or {}).get("b_a", B_A))
+    return damp.values[ok, 0], held[ok], b_a
+
+
+@metric("cp_damping_share", "1", FAMILY_PATTERN, lower_is_better=True)
+def cp_damping_share(run: Run) -> float:
+    """Fraction of control ticks (those with a ground truth) at which the robot renders more than its
+    admittance damping b_a (``debug/damping`` > b_a): the time spent in parking-conflict (CP)
+    damping. To be read beside ``true_cp_share``: a classifier that brakes where the person is
+    not parking makes it larger."""
+    r = _damping_and_truth(run)
+    return float((r[0] > r[2] + 1e-9).mean()) if r is not None else float("nan")
+
+
+@metric("true_cp_share", "1", FAMILY_PATTERN, lower_is_better=True)
+def true_cp_share(run: Run) -> float:
+    """Fraction of control ticks (those with a ground truth) whose true pattern is CP, the
+    reference for ``cp_damping_share``."""
+    r = _damping_and_truth(run)
+    return float((r[1] == 2).mean()) if r is not None else float("nan")

@@ -3,17 +3,23 @@ algorithm, hindsight optimisation (QMDP) and a fixed-sequence baseline.
 
 Goal inference (``MaxEntIntent``): maximum-entropy inverse optimal control with a Euclidean
 cost, P(g | ξ_{S→Q}) ∝ exp(β(‖S − g‖ − ‖Q − g‖)) P(g). The issue writes the formula with β = 1
-(1/m); over a 0.2 m reach that moves the odds by only e^0.4, so we scale it by ``beta``
-(default 20 /m; ``beta=1`` is the formula as written). It is updated incrementally in log space
-(each tick adds β(‖Q_prev − g‖ − ‖Q − g‖), which telescopes to the batch formula) and
-normalised; every probability is then capped at ``cap`` (0.99) and the rest shared in
-proportion, so that no goal becomes impossible to leave.
+(1/m); over a reach that moves the odds by less than e^0.4, so we scale it by ``beta`` (default
+``BETA`` = 60 /m, from the station's 12 cm row: the smallest round value at which the noise-free
+belief of the piece the hand works on passes the 0.9 threshold on every piece; ``beta=1`` is the
+formula as written). It is updated incrementally in log space (each tick adds
+β(‖Q_prev − g‖ − ‖Q − g‖), which telescopes to the batch formula) and normalised; every
+probability is then capped at ``cap`` (0.99) and the rest shared in proportion, so that no goal
+becomes impossible to leave.
 
 Precedence (``Precedence``): the robot's possible goals are the pieces that are not under a
-robot constraint (code 1) and not yet photographed. While the probability of a human goal
-exceeds ``threshold`` (0.9) its timer runs; it resets when the probability falls below. Once a
-timer reaches the piece's minimum human time, the piece's robot constraint becomes free (code
-3). Robot stop: the robot stays idle when no goal is possible, or when the only possible one is
+robot constraint (code 1) and not yet photographed. The study's timer: a piece's timer starts
+when its probability exceeds ``threshold`` (0.9) and accumulates the recorded time over the
+piece's visits; when it stops (the person has left the piece: the probability at or below
+``release``, 0.5, for ``dwell_s``, 0.5 s) with the recorded time at the piece's minimum human
+time or more, the piece's robot constraint becomes free (code 3). The hysteresis keeps 2 cm
+hand-tracking noise from stopping or restarting a timer. ``timer="issue-7"`` is the earlier
+reading (free during the work once one uninterrupted run reaches the minimum, restart on any
+dip). Robot stop: the robot stays idle when no goal is possible, or when the only possible one is
 the piece the human is working on (the one whose timer runs).
 
 Hindsight optimisation (``HindsightController``): for each possible robot goal r and human goal
@@ -24,11 +30,17 @@ working (``conflict``, cost units); QMDP takes the goal minimising E_g[Q(r, g)] 
 belief. Cost constants as in personalrobotics/ada_assistance_policy: translation L 2.25,
 δ 0.07 m, c 0.2; rotation L 0.20, δ π/32 rad, c 0.01; total = translation + 0.07 × rotation.
 The twist heads for the chosen goal pose: a proportional law on position and orientation,
-capped at ``max_speed`` (m/s) and ``max_turn`` (rad/s).
+capped at ``max_speed`` (m/s) and ``max_turn`` (rad/s), both scaled down near the hand
+(``speed_scale``: 0 at ``slow_near`` = 0.05 m of hand-to-end-effector distance, full at
+``slow_far`` = 0.25 m; speed and separation monitoring, ISO/TS 15066). The study credits its
+algorithm with a lower general robot speed without giving a rule; we apply the same slowing to
+both algorithms.
 
 Baseline (``FixedSequenceController``): the shortest-path order over the goals from the robot's
-home (all orders tried), ignoring the hand, waiting at a robot-constrained piece's turn until
-the human has finished it (``task/human_done``: the station's completion signal).
+home (all orders tried) among those that do not start on a robot-constrained piece (the study
+does not give its order; starting on one would make the robot wait from t = 0 by construction),
+ignoring the hand, waiting at a robot-constrained piece's turn until the human has finished it
+(``task/human_done``: the station's completion signal); slowed near the hand as above.
 
 Streams read: ``hand/pose``, ``robot/ee_pose``, ``task/robot_done`` (without it the controllers
 track their own photos by the station's rule, ``PHOTO_S`` within ``HOVER_M``/``HOVER_RAD``),
@@ -58,6 +70,10 @@ INPUTS = (HAND, EE, ROBOT_DONE, HUMAN_DONE, CONSTRAINTS, MIN_TIMES, GOAL_POSES)
 TRANSLATION = (2.25, 0.07, 0.2)
 ROTATION = (0.20, math.pi / 32, 0.01)
 ROT_WEIGHT = 0.07
+#: 1/m: MaxEnt's rationality scale (ours, from the station's geometry): with it the noise-free
+#: belief of the piece the hand works on exceeds the 0.9 threshold on every piece of the 12 cm row
+#: (at 40 /m it does not on the middle pieces WP2, WP3); the issue's formula is beta = 1
+BETA = 60.0
 #: the station's photo rule (``replay.studies.assembly.scenario`` uses the same): this long this close
 PHOTO_S, HOVER_M, HOVER_RAD = 1.0, 0.02, 0.25
 
@@ -109,7 +125,7 @@ class MaxEntIntent:
     Each tick is ``maxent_step`` on the distances, written out on Python floats: for four goals
     that is several times faster than numpy on arrays of four (a closed-loop tick is the unit)."""
 
-    def __init__(self, beta: float = 20.0, cap: float = 0.99) -> None:
+    def __init__(self, beta: float = BETA, cap: float = 0.99) -> None:
         self.beta, self.cap = beta, cap
 
     def reset(self, ctx: Context) -> None:
@@ -150,14 +166,52 @@ class MaxEntIntent:
 # -- the precedence-constraint algorithm ------------------------------------------------------
 
 
-class Precedence:
-    """Constraint state, timers and the robot's possible goals, tick by tick."""
+#: The timer's hysteresis, robust to centimetre hand-tracking noise (Kinect-class, 2 cm per axis),
+#: under which the belief of the piece the hand rests on flickers around 0.9 (with beta 60 /m it is
+#: above 0.9 on 40-60 % of the ticks and at or below 0.5 on 4-8 %, in runs of one or two ticks): a
+#: timer starts above ``threshold`` (0.9) and stops only once the probability has stayed at or
+#: below ``RELEASE`` for ``DWELL_S``; a person who leaves the piece takes a reach (0.8 s or more),
+#: during which it falls to near 0 (ours)
+RELEASE, DWELL_S = 0.5, 0.5
+#: the timer readings ``assembly-hindsight`` offers: the study's (accumulate, free when the timer
+#: stops, hysteresis) and issue #7's (free during the work, restart on any dip), kept to compare
+TIMERS = ("study", "issue-7")
 
-    def __init__(self, constraints: np.ndarray, min_times: np.ndarray, threshold: float = 0.9) -> None:
+
+class Precedence:
+    """Constraint state, timers and the robot's possible goals, tick by tick.
+
+    The study's timer semantics: a piece's timer starts when its probability exceeds
+    ``threshold``; the recorded time is accumulated over the piece's visits; when the timer stops
+    (the person leaves the piece: the probability at or below ``release`` for ``dwell_s``) with the
+    recorded time at the piece's minimum human time or more, its robot constraint becomes free. A
+    dip shorter than ``dwell_s`` neither stops nor restarts the timer (its ticks count as recorded).
+    ``release=threshold, dwell_s=0, accumulate=False, free_on_stop=False`` is issue #7's reading:
+    free as soon as one uninterrupted run above the threshold reaches the minimum time, restart on
+    any dip."""
+
+    def __init__(
+        self,
+        constraints: np.ndarray,
+        min_times: np.ndarray,
+        threshold: float = 0.9,
+        dwell_s: float = DWELL_S,
+        release: float = RELEASE,
+        accumulate: bool = True,
+        free_on_stop: bool = True,
+    ) -> None:
         self.state = np.asarray(constraints, dtype=float).copy()
         self.min_times = np.asarray(min_times, dtype=float)
-        self.threshold = threshold
-        self.since = [math.nan] * len(self.state)  # s: when each timer started, NaN when stopped
+        self.threshold, self.dwell_s, self.release = threshold, dwell_s, min(release, threshold)
+        self.accumulate, self.free_on_stop = accumulate, free_on_stop
+        n = len(self.state)
+        self.since = [math.nan] * n  # s: when each running timer started, NaN when stopped
+        self.last_held = [math.nan] * n  # s: the running timer's last tick above ``release``
+        self.recorded = [0.0] * n  # s: time accumulated by stopped timers
+
+    def _free(self, k: int, total: float) -> None:
+        if self.state[k] == ROBOT_C and total >= self.min_times[k] - 1e-9:
+            self.state[k] = FREE_C
 
     def update(self, t_s: float, probs: np.ndarray, robot_done: np.ndarray) -> tuple[np.ndarray, int]:
         """(possible goals as a bool mask, the piece the human is working on or -1)."""
@@ -166,20 +220,30 @@ class Precedence:
         for k, (p, done) in enumerate(
             zip(np.asarray(probs).tolist(), np.asarray(robot_done).tolist(), strict=True)
         ):
-            if p > self.threshold:
-                if math.isnan(self.since[k]):
+            running = not math.isnan(self.since[k])
+            if p > self.threshold or (running and p > self.release):
+                if not running:
                     self.since[k] = t_s
-                if working < 0:
-                    working = k
-                if self.state[k] == ROBOT_C and t_s - self.since[k] >= self.min_times[k] - 1e-9:
-                    self.state[k] = FREE_C
-            else:
+                self.last_held[k] = t_s
+                if not self.free_on_stop:
+                    self._free(k, self.recorded[k] + t_s - self.since[k])
+            elif running and t_s - self.last_held[k] >= self.dwell_s - 1e-9:
+                # the timer stops: the person has left the piece
+                run = self.last_held[k] - self.since[k]
+                self.recorded[k] = self.recorded[k] + run if self.accumulate else 0.0
                 self.since[k] = math.nan
+                if self.free_on_stop:
+                    self._free(k, self.recorded[k] if self.accumulate else run)
+            if not math.isnan(self.since[k]) and working < 0:
+                working = k
             possible.append(self.state[k] != ROBOT_C and done < 0.5)
         return np.array(possible), working
 
     def timers(self, t_s: float) -> np.ndarray:
-        return np.array([0.0 if math.isnan(v) else t_s - v for v in self.since])
+        """The recorded time per piece (s): stopped timers' sum plus the running one's."""
+        return np.array(
+            [r + (0.0 if math.isnan(s) else t_s - s) for r, s in zip(self.recorded, self.since, strict=True)]
+        )
 
 
 def robot_stops(possible: np.ndarray, working: int) -> bool:
@@ -261,8 +325,31 @@ def twist_to(goal: np.ndarray, ee: np.ndarray, gain: float, max_speed: float, ma
     return np.array(out)
 
 
+#: m: proximity slowing, the same safety rule for both algorithms: the speed caps scale linearly
+#: from 0 at ``SLOW_NEAR`` to full at ``SLOW_FAR`` of hand-to-end-effector distance. The form is
+#: speed and separation monitoring (ISO/TS 15066:2016); the distances are ours (the study credits
+#: its algorithm with a lower general robot speed and gives no rule; issue #18)
+SLOW_NEAR, SLOW_FAR = 0.05, 0.25
+
+
+def speed_scale(hand: np.ndarray | None, ee: np.ndarray, near: float, far: float) -> float:
+    """The factor (0 to 1) on the robot's speed caps at the observed hand-to-end-effector distance;
+    1 without a hand sample or with ``far <= near`` (no slowing)."""
+    if hand is None or far <= near:
+        return 1.0
+    d = math.sqrt(sum((float(hand[i]) - float(ee[i])) ** 2 for i in range(3)))
+    return min(1.0, max(0.0, (d - near) / (far - near)))
+
+
 class _Task:
     """What both controllers read from the scenario (or, failing that, from the log's streams)."""
+
+    slow_near, slow_far = SLOW_NEAR, SLOW_FAR
+
+    def _twist(self, goal: np.ndarray, ee: np.ndarray, obs: Observation) -> np.ndarray:
+        """The capped proportional twist toward ``goal``, slowed near the observed hand."""
+        k = speed_scale(obs.get(HAND), ee, self.slow_near, self.slow_far)
+        return twist_to(goal, ee, self.gain, self.max_speed * k, self.max_turn * k)
 
     def reset(self, ctx: Context) -> None:
         sc = ctx.scenario
@@ -328,9 +415,18 @@ class HindsightController(_Task):
         max_speed: float = 0.15,
         max_turn: float = 0.6,
         ignore_constraints: bool = False,
+        dwell_s: float = DWELL_S,
+        slow_near: float = SLOW_NEAR,
+        slow_far: float = SLOW_FAR,
+        release: float = RELEASE,
+        timer: str = "study",
     ) -> None:
-        self.threshold, self.conflict, self.gain = threshold, conflict, gain
+        if timer not in TIMERS:
+            raise ValueError(f"unknown timer {timer!r}; known: {', '.join(TIMERS)}")
+        self.threshold, self.conflict, self.gain, self.release = threshold, conflict, gain, release
+        self.timer = timer
         self.max_speed, self.max_turn, self.ignore_constraints = max_speed, max_turn, ignore_constraints
+        self.dwell_s, self.slow_near, self.slow_far = dwell_s, slow_near, slow_far
 
     def reset(self, ctx: Context) -> None:
         super().reset(ctx)
@@ -341,7 +437,14 @@ class HindsightController(_Task):
         if ee is None or not self.fill(obs):
             return _idle({})
         if self.prec is None:
-            self.prec = Precedence(self.constraints, self.min_times, self.threshold)
+            if self.timer == "issue-7":
+                self.prec = Precedence(
+                    self.constraints, self.min_times, self.threshold, 0.0, self.threshold, False, False
+                )
+            else:
+                self.prec = Precedence(
+                    self.constraints, self.min_times, self.threshold, self.dwell_s, self.release
+                )
         n = len(self.goals)
         done = self.robot_done(t_ns, obs, ee)
         probs = intent.probs if len(intent.probs) == n else np.full(n, 1.0 / n)
@@ -361,14 +464,18 @@ class HindsightController(_Task):
             return _idle(debug)
         r = int(np.argmin(np.where(possible, exp, np.inf)))
         goal = self.goal_poses[r]
-        twist = twist_to(goal, ee, self.gain, self.max_speed, self.max_turn)
-        return Command(twist, goal[:3].copy(), self.goals[r], "photo", debug)
+        return Command(self._twist(goal, ee, obs), goal[:3].copy(), self.goals[r], "photo", debug)
 
 
-def shortest_order(home: np.ndarray, points: np.ndarray) -> tuple[int, ...]:
-    """The visiting order of ``points`` (G, 3) from ``home`` with the shortest path (ties: first)."""
+def shortest_order(
+    home: np.ndarray, points: np.ndarray, not_first: np.ndarray | None = None
+) -> tuple[int, ...]:
+    """The visiting order of ``points`` (G, 3) from ``home`` with the shortest path (ties: first),
+    among the orders whose first point is not one where ``not_first`` (G,) is true."""
     best, best_len = None, math.inf
     for perm in itertools.permutations(range(len(points))):
+        if not_first is not None and len(perm) and bool(not_first[perm[0]]) and not all(not_first):
+            continue
         length, at = 0.0, home
         for i in perm:
             length += float(np.linalg.norm(points[i] - at))
@@ -379,10 +486,21 @@ def shortest_order(home: np.ndarray, points: np.ndarray) -> tuple[int, ...]:
 
 
 class FixedSequenceController(_Task):
-    """The predefined shortest-path order; a robot-constrained piece waits for the human's completion."""
+    """The predefined order: the shortest path from the robot's home that does not start on a
+    robot-constrained piece (the study does not give its order; one starting on a piece the human
+    must finish first would make the robot wait from t = 0 by construction); a robot-constrained
+    piece waits for the human's completion. Slowed near the hand as the hindsight robot is."""
 
-    def __init__(self, gain: float = 1.5, max_speed: float = 0.15, max_turn: float = 0.6) -> None:
+    def __init__(
+        self,
+        gain: float = 1.5,
+        max_speed: float = 0.15,
+        max_turn: float = 0.6,
+        slow_near: float = SLOW_NEAR,
+        slow_far: float = SLOW_FAR,
+    ) -> None:
         self.gain, self.max_speed, self.max_turn = gain, max_speed, max_turn
+        self.slow_near, self.slow_far = slow_near, slow_far
 
     def reset(self, ctx: Context) -> None:
         super().reset(ctx)
@@ -393,7 +511,7 @@ class FixedSequenceController(_Task):
         if ee is None or not self.fill(obs):
             return _idle({})
         if self.order is None:
-            self.order = shortest_order(self.home, self.goal_poses[:, :3])
+            self.order = shortest_order(self.home, self.goal_poses[:, :3], self.constraints == ROBOT_C)
         n = len(self.goals)
         done = self.robot_done(t_ns, obs, ee)
         hdone = obs.get(HUMAN_DONE)
@@ -407,8 +525,7 @@ class FixedSequenceController(_Task):
         if nxt is None or state[nxt] == ROBOT_C:
             return _idle(debug)  # finished, or waiting for the human at this piece's turn
         goal = self.goal_poses[nxt]
-        twist = twist_to(goal, ee, self.gain, self.max_speed, self.max_turn)
-        return Command(twist, goal[:3].copy(), self.goals[nxt], "photo", debug)
+        return Command(self._twist(goal, ee, obs), goal[:3].copy(), self.goals[nxt], "photo", debug)
 
 
 @register(
@@ -417,7 +534,7 @@ class FixedSequenceController(_Task):
     "MaxEnt goal belief, precedence constraints, hindsight (QMDP) goal and twist",
 )
 def assembly_hindsight(
-    beta: float = 20.0,
+    beta: float = BETA,
     cap: float = 0.99,
     threshold: float = 0.9,
     conflict: float = 5.0,
@@ -425,6 +542,11 @@ def assembly_hindsight(
     max_speed: float = 0.15,
     max_turn: float = 0.6,
     ignore_constraints: bool = False,
+    dwell_s: float = DWELL_S,
+    release: float = RELEASE,
+    slow_near: float = SLOW_NEAR,
+    slow_far: float = SLOW_FAR,
+    timer: str = "study",
 ) -> Pipeline:
     params = dict(
         beta=beta,
@@ -434,10 +556,28 @@ def assembly_hindsight(
         gain=gain,
         max_speed=max_speed,
         max_turn=max_turn,
+        dwell_s=dwell_s,
+        release=release,
+        slow_near=slow_near,
+        slow_far=slow_far,
     )
+    if timer != "study":
+        params["timer"] = timer
     if ignore_constraints:
         params["ignore_constraints"] = True
-    ctl = HindsightController(threshold, conflict, gain, max_speed, max_turn, bool(ignore_constraints))
+    ctl = HindsightController(
+        threshold,
+        conflict,
+        gain,
+        max_speed,
+        max_turn,
+        bool(ignore_constraints),
+        dwell_s,
+        slow_near,
+        slow_far,
+        release,
+        timer,
+    )
     return Pipeline("assembly-hindsight", MaxEntIntent(beta, cap), ctl, params=params)  # inputs: registered
 
 
@@ -445,11 +585,25 @@ def assembly_hindsight(
     "assembly-fixed-sequence", INPUTS, "shortest-path order, ignores the hand, waits on robot constraints"
 )
 def assembly_fixed_sequence(
-    beta: float = 20.0, cap: float = 0.99, gain: float = 1.5, max_speed: float = 0.15, max_turn: float = 0.6
+    beta: float = BETA,
+    cap: float = 0.99,
+    gain: float = 1.5,
+    max_speed: float = 0.15,
+    max_turn: float = 0.6,
+    slow_near: float = SLOW_NEAR,
+    slow_far: float = SLOW_FAR,
 ) -> Pipeline:
     # the belief is computed and recorded only for comparison; the controller never reads it
-    params = dict(beta=beta, cap=cap, gain=gain, max_speed=max_speed, max_turn=max_turn)
-    ctl = FixedSequenceController(gain, max_speed, max_turn)
+    params = dict(
+        beta=beta,
+        cap=cap,
+        gain=gain,
+        max_speed=max_speed,
+        max_turn=max_turn,
+        slow_near=slow_near,
+        slow_far=slow_far,
+    )
+    ctl = FixedSequenceController(gain, max_speed, max_turn, slow_near, slow_far)
     return Pipeline(
         "assembly-fixed-sequence", MaxEntIntent(beta, cap), ctl, params=params
     )  # inputs: registered

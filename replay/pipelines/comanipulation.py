@@ -5,9 +5,12 @@
   Random Forest), optionally voted (``vote``: the buffer length, 0 = off); the controller
   leads toward the estimated target and resolves conflicts (CD: yield and re-estimate; CP:
   yield and brake with a higher damping).
+  With ``features="force"`` it deploys ``model_force`` instead, a model of the 15 force
+  features (the study's 30 -> 15 reduction).
 - ``comanip-rb``: the same with ``replay.learn.rules.RuleClassifier`` (``rules``: a JSON file
   written by ``RuleClassifier.save_json``, or a JSON/TOML table of its thresholds; the
-  declared defaults otherwise).
+  declared defaults otherwise); ``variant="thesis"`` takes the study's WH thresholds
+  (``rules_thesis``: the thesis variant's trained file).
 - ``comanip-unyielding``: the attractive field and no conflict resolution: toward the
   scenario's ``robot_target`` when it names one (training trials), else toward estimated
   targets, one after the other as the box reaches them.
@@ -294,37 +297,71 @@ def load_rules(path: str):
         raise ValueError(f"{p}: not a table of rule thresholds ({exc})") from None
 
 
+#: which trained model comanip-ml deploys: the 30 features, or the 15 force features (30 -> 15)
+ML_FEATURES = ("all", "force")
+#: which rule set comanip-rb uses (replay.learn.rules.VARIANTS)
+RB_VARIANTS = ("fitted", "thesis")
+
+
 @register(
     "comanip-ml",
     INPUTS,
-    "co-manipulation: a trained model (model=PATH) classifies WH/CD/CP; resolves conflicts",
+    "co-manipulation: a trained model (model=PATH, or model_force=PATH with features=force) "
+    "classifies WH/CD/CP; resolves conflicts",
 )
 @_with_controller_params
-def comanip_ml(model: str = "", vote: int = 0, **controller: float) -> ComanipPipeline:
-    if not model:
+def comanip_ml(
+    model: str = "", vote: int = 0, features: str = "all", model_force: str = "", **controller: float
+) -> ComanipPipeline:
+    """``features="all"`` deploys ``model`` (trained on the 30 features), ``features="force"``
+    deploys ``model_force`` (trained on the 15 force features: the study's 30 -> 15 reduction);
+    the training step passes both paths, the study file picks one."""
+    if features not in ML_FEATURES:
+        raise ValueError(f"comanip-ml: features must be one of {', '.join(ML_FEATURES)}, not {features!r}")
+    path = model if features == "all" else model_force
+    if not path:
+        need = "model=PATH" if features == "all" else "model_force=PATH (with features=force)"
         raise ValueError(
-            "comanip-ml needs model=PATH: a model file saved by replay.learn.model_io.save_model "
+            f"comanip-ml needs {need}: a model file saved by replay.learn.model_io.save_model "
             "(replay train writes one)"
         )
-    bundle = _load_model(model)
+    bundle = _load_model(path)
+    if features == "force":
+        from ..features.haptic import FORCE_FEATURE_NAMES
+
+        if tuple(bundle.feature_names) != tuple(FORCE_FEATURE_NAMES):
+            raise ValueError(f"comanip-ml: {path} does not take the 15 force features (features=force)")
     intent = PatternIntent(bundle.predict_one, bundle.predict, vote)
-    return _make(
-        "comanip-ml", intent, True, True, False, {"model": str(model), "vote": int(vote)}, controller
-    )
+    own = {"model": str(model), "vote": int(vote), "features": features, "model_force": str(model_force)}
+    return _make("comanip-ml", intent, True, True, False, own, controller)
 
 
 @register(
     "comanip-rb",
     INPUTS,
-    "co-manipulation: threshold rules (rules=FILE, optional) classify WH/CD/CP; resolves conflicts",
+    "co-manipulation: threshold rules (variant=fitted|thesis; rules=FILE / rules_thesis=FILE, "
+    "optional) classify WH/CD/CP; resolves conflicts",
 )
 @_with_controller_params
-def comanip_rb(rules: str = "", vote: int = 0, **controller: float) -> ComanipPipeline:
-    clf = load_rules(rules)
+def comanip_rb(
+    rules: str = "", vote: int = 0, variant: str = "fitted", rules_thesis: str = "", **controller: float
+) -> ComanipPipeline:
+    """``variant="fitted"``: the rules of ``rules`` (all thresholds derived in training);
+    ``variant="thesis"``: those of ``rules_thesis`` (the study's WH thresholds 0.90/0.95, CD/CP
+    derived), or, with no file, the thesis variant's declared thresholds."""
+    from ..learn.rules import RuleClassifier
+
+    if variant not in RB_VARIANTS:
+        raise ValueError(f"comanip-rb: variant must be one of {', '.join(RB_VARIANTS)}, not {variant!r}")
+    if variant == "fitted":
+        clf = load_rules(rules)
+    else:
+        clf = load_rules(rules_thesis) if rules_thesis else RuleClassifier(variant="thesis")
+        if clf.variant != "thesis":
+            raise ValueError(f"comanip-rb: {rules_thesis} holds {clf.variant!r} rules, not the thesis's")
     intent = PatternIntent(clf.predict_one, clf.predict, vote)
-    return _make(
-        "comanip-rb", intent, True, True, False, {"rules": str(rules), "vote": int(vote)}, controller
-    )
+    own = {"rules": str(rules), "vote": int(vote), "variant": variant, "rules_thesis": str(rules_thesis)}
+    return _make("comanip-rb", intent, True, True, False, own, controller)
 
 
 @register(

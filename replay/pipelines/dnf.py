@@ -10,10 +10,15 @@ Space is 50 cm sampled at Δx = 0.5 cm (100 samples); every kernel and stimulus 
 *samples*, as in the study's published code (Table 1 of the paper gives no unit for the widths;
 we read them the same way). Kernels are truncated at 5σ, not normalised, and convolved with zero
 padding (no wrap-around: a peak at one edge does not excite the other edge). A Gaussian kernel
-``A exp(−d²/2σ²)`` may carry global inhibition, a Mexican hat is
-``A_exc exp(−d²/2σ_exc²) − A_inh exp(−d²/2σ_inh²)``; either adds ``A_glob · Σ output`` (A_glob < 0
-inhibits). The paper's "A_glob" values are inhibition strengths (positive); the ``paper`` preset
-stores them negated so that both presets use the code's sign convention.
+``A exp(−c d²/σ²)`` may carry global inhibition, a Mexican hat is
+``A_exc exp(−c d²/σ_exc²) − A_inh exp(−c d²/σ_inh²)``; either adds ``A_glob · Σ output`` (A_glob < 0
+inhibits). The factor c (``Coupling.exponent``) is 1 in the ``paper`` preset, as the paper's Eq. 2/3
+write the kernels (exp(−d²/σ²)), and ½ in ``reference-code`` (exp(−d²/2σ²), the published code's
+Gaussian). The integral ∫ k(x − x′) g(u(x′)) dx′ becomes a sum over samples with dx′ = 1 sample in
+both presets: the widths are in samples, so one sample is the unit of x (a dx of 0.5 cm would
+instead halve every coupling, which neither the paper's values nor the code's imply). The
+paper's "A_glob" values are inhibition strengths (positive); the ``paper`` preset stores them
+negated so that both presets use the code's sign convention.
 
 Time is log time: τ and Δt are in ms of log time. The default Euler step is 20 ms (Δt/τ = 0.2,
 one step per tick of the pick-and-place scenario's 50 Hz clock): small enough that forward Euler
@@ -74,15 +79,18 @@ class Coupling:
     a_inh: float = 0.0
     sigma_inh: float = 0.0
     a_glob: float = 0.0  # added as a_glob * sum(output); negative inhibits
+    #: c in exp(−c d²/σ²): ½ for the code's Gaussian, 1 for the paper's Eq. 2/3
+    exponent: float = 0.5
 
     def weights(self) -> np.ndarray:
-        """The kernel on offsets −R..R samples, R = ceil(5 σ) of the widest part."""
+        """The kernel on offsets −R..R samples, R = ceil(5 σ) of the widest part (the truncation
+        is the code's, kept for both forms)."""
         widest = max(self.sigma, self.sigma_inh)
         r = int(np.ceil(TRUNCATE_SIGMAS * widest))
         d = np.arange(-r, r + 1, dtype=np.float64)
-        w = self.a * np.exp(-0.5 * (d / self.sigma) ** 2)
+        w = self.a * np.exp(-self.exponent * (d / self.sigma) ** 2)
         if self.kind == "mexican-hat":
-            w = w - self.a_inh * np.exp(-0.5 * (d / self.sigma_inh) ** 2)
+            w = w - self.a_inh * np.exp(-self.exponent * (d / self.sigma_inh) ** 2)
         elif self.kind != "gauss":
             raise ValueError(f"unknown kernel kind {self.kind!r}")
         return w
@@ -101,6 +109,12 @@ class DnfParams:
     object_sigma: float = 3.0  # samples
     object_amplitude: float = 5.0
     hand_sigma: float = 4.0  # samples
+    #: the AOL input's amplitude as a function of the hand's distance d (m) from the line of
+    #: objects: "inverse" 1 / max(d, 0.01) (the code), "sigmoid" hand_gain · σ(−d / hand_length_m)
+    #: (the paper's Eq. 5, σ(−d), with our scaling: see ``hand_amplitude``)
+    hand_input: str = "inverse"
+    hand_gain: float = 20.0
+    hand_length_m: float = 0.15
     target_threshold: float = 0.1  # AEL samples above this vote for the robot's target
     couplings: tuple[Coupling, ...] = ()
     source: str = ""
@@ -112,21 +126,29 @@ class DnfParams:
 
 
 G, MH = "gauss", "mexican-hat"
+
+
+def _eq23(*args, **kw) -> Coupling:
+    """A coupling with the paper's kernel form exp(−d²/σ²) (Eq. 2/3)."""
+    return Coupling(*args, exponent=1.0, **kw)
+
+
 PRESETS: dict[str, DnfParams] = {
     # The paper's Table 1. ORL has the Mexican hat (several objects held at once), the others a
     # Gaussian with global inhibition (one peak).
     "paper": DnfParams(
         "paper",
         q=0.05,
+        hand_input="sigmoid",
         couplings=(
-            Coupling("aol", "aol", G, 1.5, 1.0, a_glob=-0.05),
-            Coupling("orl", "orl", MH, 2.0, 1.0, 1.5, 0.5),
-            Coupling("asl", "asl", G, 1.5, 1.0, a_glob=-0.05),
-            Coupling("ael", "ael", G, 2.8, 2.5, a_glob=-1.1),
-            Coupling("aol", "asl", G, 0.755, 3.0),
-            Coupling("orl", "asl", G, 0.7, 1.9),
-            Coupling("orl", "ael", G, 1.5, 3.0),
-            Coupling("asl", "ael", G, -2.5, 4.0),
+            _eq23("aol", "aol", G, 1.5, 1.0, a_glob=-0.05),
+            _eq23("orl", "orl", MH, 2.0, 1.0, 1.5, 0.5),
+            _eq23("asl", "asl", G, 1.5, 1.0, a_glob=-0.05),
+            _eq23("ael", "ael", G, 2.8, 2.5, a_glob=-1.1),
+            _eq23("aol", "asl", G, 0.755, 3.0),
+            _eq23("orl", "asl", G, 0.7, 1.9),
+            _eq23("orl", "ael", G, 1.5, 3.0),
+            _eq23("asl", "ael", G, -2.5, 4.0),
         ),
         source="the study's Table 1",
     ),
@@ -416,14 +438,33 @@ class Architecture:
 # -- reading the fields ---------------------------------------------------------------------
 
 
-def hand_stimulus(hand_xyz: np.ndarray, line_x: float, table_z: float, sigma: float = 4.0) -> np.ndarray:
+def hand_amplitude(d_m: np.ndarray, params: DnfParams | None = None) -> np.ndarray:
+    """The AOL input's amplitude at the hand's distance ``d_m`` (m) from the line of objects.
+
+    ``inverse`` (the code, and the default without ``params``): 1 / max(d, 0.01), up to 100.
+    ``sigmoid`` (the paper's Eq. 5, σ(−d)): ``hand_gain`` · σ(−d / ``hand_length_m``). Eq. 5 with d
+    in metres would give 0.38–0.5 over the whole table, never enough to lift the AOL from its
+    resting level h = −5; the scaling is ours: gain 20 (10 with the hand on the line) and length
+    0.15 m put the input at 4.2 at 0.2 m, where the code's 1/d gives 5, so both presets see the
+    hand at about the same distance. It was set from that comparison, not from any result."""
+    d = np.asarray(d_m, dtype=np.float64)
+    if params is None or params.hand_input == "inverse":
+        return 1.0 / np.maximum(d, 0.01)
+    if params.hand_input == "sigmoid":
+        return params.hand_gain / (1.0 + np.exp(d / params.hand_length_m))
+    raise ValueError(f"unknown hand input {params.hand_input!r}; known: inverse, sigmoid")
+
+
+def hand_stimulus(
+    hand_xyz: np.ndarray, line_x: float, table_z: float, sigma: float = 4.0, params: DnfParams | None = None
+) -> np.ndarray:
     """The AOL's input (..., N) from hand positions (..., 3) in m: a Gaussian (σ in samples) at
-    p = (y + 0.25) / 0.5 · 50 cm, of amplitude 1 / max(d, 0.01), d (m) the hand's distance from the
-    line of objects (x = ``line_x``, z = ``table_z``)."""
+    p = (y + 0.25) / 0.5 · 50 cm, of amplitude ``hand_amplitude(d, params)``, d (m) the hand's
+    distance from the line of objects (x = ``line_x``, z = ``table_z``)."""
     h = np.asarray(hand_xyz, dtype=np.float64)
     p = (h[..., 1] + 0.25) / 0.5 * LENGTH_CM
     d = np.sqrt((h[..., 0] - line_x) ** 2 + (h[..., 2] - table_z) ** 2)
-    return gauss_stimulus(p, sigma, 1.0 / np.maximum(d, 0.01))
+    return gauss_stimulus(p, sigma, hand_amplitude(d, params))
 
 
 def object_stimulus(present: np.ndarray, slots_cm: np.ndarray, params: DnfParams) -> np.ndarray:

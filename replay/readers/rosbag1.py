@@ -56,6 +56,7 @@ _NS = 1_000_000_000
 _MSG_HEADER_LEN = 38
 #: compressed bytes fed to a decompressor per call, so output before a damaged block survives
 _INFLATE_STEP = 1 << 18
+_INFLATE_OUT = 1 << 24  # bytes of output at most per decompress call
 #: payload bytes of unchunked messages gathered before they are handed on as batches
 _LOOSE_FLUSH_BYTES = 1 << 22
 #: bytes read at a time when salvage scans for the next valid record
@@ -154,7 +155,9 @@ def _inflate(compression: str, data: bytes, size: int) -> tuple[bytes, str | Non
         for off in range(0, max(len(data), 1), _INFLATE_STEP):
             piece: bytes | memoryview = view[off : off + _INFLATE_STEP]
             while True:
-                part = dec.decompress(piece, max_length=size - got + 1)
+                # capped per call: lz4 allocates max_length up front, and a damaged header's size
+                # must not become one allocation of gigabytes
+                part = dec.decompress(piece, max_length=min(size - got + 1, _INFLATE_OUT))
                 piece = b""
                 out.append(part)
                 got += len(part)
@@ -167,6 +170,8 @@ def _inflate(compression: str, data: bytes, size: int) -> tuple[bytes, str | Non
                 break
     except (OSError, RuntimeError, ValueError, EOFError) as e:
         return b"".join(out), f"{compression} decompression failed: {_one_line(e)}"
+    except MemoryError:
+        return b"".join(out), f"the chunk does not fit in memory decompressed (its header says {size} bytes)"
     raw = b"".join(out)
     if not dec.eof:
         return raw, f"the {compression} stream ends early ({len(data)} compressed bytes)"

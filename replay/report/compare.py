@@ -355,7 +355,7 @@ def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
             body = [ln for ln in path.read_text().splitlines() if not ln.startswith("# ")]
             out.append(["", f"## {extra['title']}", "", *body])
     if design.get("findings"):
-        checked = findings.check_all(design["findings"], summary)
+        checked = findings.check_all(design["findings"], summary, pooled_values(d, design["findings"]))
         grid = _sensitivity(d, design)
         if grid is not None:
             checked = findings.with_sensitivity(checked, grid)
@@ -363,6 +363,13 @@ def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
         out.append(findings.markdown(checked))
         out.append(findings.sensitivity_markdown(checked, grid, design.get("sensitivity_note", "")))
     return out
+
+
+def pooled_values(d: Path, found: list[dict[str, Any]]) -> pd.DataFrame | None:
+    """The long metrics table, when a finding pools runs (``replay.report.findings``)."""
+    if not any(f.get("pooled") for f in found) or not (d / "metrics.parquet").is_file():
+        return None
+    return pd.read_parquet(d / "metrics.parquet")
 
 
 def _sensitivity(d: Path, design: dict) -> dict[str, Any] | None:

@@ -9,7 +9,9 @@ one of these forms, all on the per-pipeline means of the report's summary:
 - ``{"metric": M, "pipeline": P, "below": Q}`` (or ``"above"``): P's mean of M is smaller
   (larger) than Q's;
 - ``{"metric": M, "above_metric": N, "pipelines": [P, ...]}``: for each P, its mean of M is
-  larger than its mean of N.
+  larger than its mean of N; with ``"pooled": True``, every run of the pipelines pooled, M's values
+  are above N's by Welch's t-test at .05 (a study's main effect of agent: the robot's idle time
+  against the person's over all runs), which needs the runs' long table (``values``);
 - ``{"metric": M, "significant": True | False}``: the report's test between the pipelines on M
   is (is not) significant at .05 (its stars; a missing or degenerate test is "not checked").
 
@@ -27,6 +29,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+import pandas as pd
+
 
 def _means(summary: dict[str, Any], metric: str) -> dict[str, float]:
     cells = summary.get("metrics", {}).get(metric, {}).get("cells", [])
@@ -37,8 +42,11 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
-def check(finding: dict[str, Any], summary: dict[str, Any]) -> dict[str, Any]:
-    """``finding`` with ``result`` ("reproduced", "not reproduced" or "not checked") and ``detail``."""
+def check(
+    finding: dict[str, Any], summary: dict[str, Any], values: pd.DataFrame | None = None
+) -> dict[str, Any]:
+    """``finding`` with ``result`` ("reproduced", "not reproduced" or "not checked") and ``detail``;
+    ``values`` is the long metrics table, for a pooled finding."""
     metric = finding["metric"]
     means = _means(summary, metric)
 
@@ -60,6 +68,8 @@ def check(finding: dict[str, Any], summary: dict[str, Any]) -> dict[str, Any]:
             return out(None, f"no {metric} for {p} or {q}")
         ok = means[p] < means[q] if "below" in finding else means[p] > means[q]
         return out(ok, f"{metric}: {p} {_fmt(means[p])}, {q} {_fmt(means[q])}")
+    if "above_metric" in finding and finding.get("pooled"):
+        return out(*_pooled(finding, values))
     if "above_metric" in finding:
         other = _means(summary, finding["above_metric"])
         pipes = [p for p in finding["pipelines"] if p in means and p in other]
@@ -81,8 +91,31 @@ def check(finding: dict[str, Any], summary: dict[str, Any]) -> dict[str, Any]:
     raise ValueError(f"finding {finding.get('claim', finding)!r} has no rank, below/above or above_metric")
 
 
-def check_all(findings: list[dict[str, Any]], summary: dict[str, Any]) -> list[dict[str, Any]]:
-    return [check(f, summary) for f in findings]
+def check_all(
+    findings: list[dict[str, Any]], summary: dict[str, Any], values: pd.DataFrame | None = None
+) -> list[dict[str, Any]]:
+    return [check(f, summary, values) for f in findings]
+
+
+def _pooled(finding: dict[str, Any], values: pd.DataFrame | None) -> tuple[bool | None, str]:
+    """M above N over every run of the pipelines pooled: Welch's t-test (scipy), two-sided at .05."""
+    from scipy import stats as st
+
+    m, n = finding["metric"], finding["above_metric"]
+    if values is None or values.empty:
+        return None, f"no runs to pool {m} and {n} over"
+    rows = values[values["pipeline"].isin(finding["pipelines"])]
+    a = rows.loc[rows["metric"] == m, "value"].dropna().to_numpy(float)
+    b = rows.loc[rows["metric"] == n, "value"].dropna().to_numpy(float)
+    if len(a) < 2 or len(b) < 2 or (np.ptp(a) == 0 and np.ptp(b) == 0):
+        return None, f"too few runs (or no spread) to test {m} against {n}"
+    res = st.ttest_ind(a, b, equal_var=False)
+    t, p, df = float(res.statistic), float(res.pvalue), float(res.df)
+    detail = (
+        f"{m} {_fmt(a.mean())} vs {n} {_fmt(b.mean())} over {len(a)} and {len(b)} runs: "
+        f"Welch t({df:.2f}) = {t:.2f}, p = {p:.3g}"
+    )
+    return bool(t > 0 and p < 0.05), detail
 
 
 def markdown(checked: list[dict[str, Any]]) -> list[str]:

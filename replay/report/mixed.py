@@ -6,6 +6,11 @@ condition`` with random slopes for condition and agent within participant (lme4:
 ``lmer(idle ~ agent * condition + (condition + agent | participant))``). A preset asks for it with
 ``design["mixed_model"] = {"title", "metrics": {level: metric}, "factor": "agent"}``; every
 trial's value is one observation, the pipeline is the condition.
+
+Tests of the fixed effects are Wald z, not the study's Satterthwaite t: statsmodels' ``MixedLM``
+(the fit) gives no Satterthwaite degrees of freedom, pingouin has no mixed models, and
+lmerTest (R, or pymer4) is not available here. With 10 participants a z test's p is somewhat
+smaller than a t test's on few degrees of freedom; the section says so.
 """
 
 from __future__ import annotations
@@ -69,7 +74,11 @@ def mixed_model_section(d: Path, spec: dict) -> list[str]:
         f"`{res.formula}`, random `{res.re_formula}` per participant (REML; "
         f"{res.n_obs} trials, {res.n_groups} participants; converged: {res.converged})",
         "",
-        "| term | b | SE | t | p | |",
+        "Tests are Wald z (statsmodels' MixedLM): no library available here gives the study's "
+        "Satterthwaite degrees of freedom (lmerTest), so p is from the normal distribution, somewhat "
+        "smaller than a t test's with few participants.",
+        "",
+        "| term | b | SE | z | p | |",
         "|---|---|---|---|---|---|",
     ]
     from ..stats import fmt_p

@@ -14,7 +14,13 @@ file::
 
 A scale's score for one participant in one condition is the mean of its (reverse-coded)
 items. The report shows each scale's mean, SEM and 95 % CI per condition, Cronbach's alpha,
-and the paired comparison between two conditions.
+and the comparison between the conditions on the participants who answered in all of them:
+with two conditions the paired test (``stats.compare_paired``); with three or more (the
+co-manipulation study's four robot modes) Friedman's test (``stats.friedman``, pingouin's
+``friedman``, tie-corrected chi²) with Tukey–Kramer comparisons of the mean within-participant
+ranks (``stats.friedman_tukey_kramer``: MATLAB's ``multcompare`` on ``friedman``'s stats,
+studentized range with infinite df from ``scipy.stats.studentized_range``), as the thesis
+analysed its questionnaires.
 """
 
 from __future__ import annotations
@@ -117,7 +123,9 @@ def summarise_answers(answers: pd.DataFrame, scales: list[Scale]) -> dict[str, A
         alpha = stats.cronbach_alpha(coded.dropna()) if len(present) > 1 and len(coded.dropna()) > 2 else None
         cells = [describe(score[score["condition"] == c]["score"].to_numpy(), c).__dict__ for c in conditions]
         test = None
-        if len(conditions) == 2:
+        if len(conditions) > 2:
+            test = _friedman(score, conditions)
+        elif len(conditions) == 2:
             paired = score.pivot(index="participant", columns="condition", values="score").dropna()
             a, b = paired[conditions[0]].to_numpy(), paired[conditions[1]].to_numpy()
             if len(paired) >= 3 and np.ptp(a - b) == 0:  # no spread: no test can say anything
@@ -134,6 +142,30 @@ def summarise_answers(answers: pd.DataFrame, scales: list[Scale]) -> dict[str, A
             "range": [scale.low, scale.high],
         }
     return out
+
+
+def _friedman(score: pd.DataFrame, conditions: list[str]) -> dict[str, Any] | None:
+    """Friedman's test and Tukey–Kramer on ranks across three or more conditions (module text)."""
+    wide = score.pivot(index="participant", columns="condition", values="score").dropna()
+    if len(wide) < 3:
+        return None
+    if np.allclose(wide.to_numpy(), wide.to_numpy()[:, :1]):
+        return {"test": "none", "report": "every participant scores all conditions alike", "stars": ""}
+    long = wide.reset_index().melt(id_vars="participant", var_name="condition", value_name="score")
+    res = stats.friedman(long, dv="score", within="condition", subject="participant")
+    pairs = stats.friedman_tukey_kramer(long, dv="score", within="condition", subject="participant")
+    post = "; ".join(f"{r.a}–{r.b} {stats.fmt_p(r.p)} {r.stars}".rstrip() for r in pairs)
+    return {
+        "test": "Friedman",
+        "report": f"{res.report()}; Tukey–Kramer on ranks: {post}",
+        "stars": res.stars,
+        "n": len(wide),
+        "posthoc": [
+            {"a": r.a, "b": r.b, "mean_rank_a": r.mean_rank_a, "mean_rank_b": r.mean_rank_b,
+             "diff": r.diff, "q": r.q, "p": r.p, "stars": r.stars}
+            for r in pairs
+        ],
+    }  # fmt: skip
 
 
 def markdown(summary: dict[str, Any]) -> list[str]:

@@ -140,6 +140,8 @@ HEAD = ["metric", "unit", "pipeline", "n", "mean", "SEM", "95 % CI", "test", ""]
 ANALYSES = {
     "rm-anova": "a repeated-measures ANOVA whatever the normality test says (Greenhouse–Geisser when "
     "Mauchly's test rejects sphericity), then Tukey HSD",
+    "rm-anova-hf": "a repeated-measures ANOVA whatever the normality test says (Huynh–Feldt when "
+    "Mauchly's test rejects sphericity), then Tukey HSD",
     "anova-oneway": "a one-way ANOVA between the pipelines (F, df, p), with the paired test beside it",
 }
 

@@ -51,6 +51,10 @@ def describe(values: np.ndarray, pipeline: str) -> Cell:
     return Cell(pipeline, n, mean, sem, mean - half, mean + half)
 
 
+#: The analyses that always take the repeated-measures ANOVA, and their sphericity rule.
+RM_ANOVAS = {"rm-anova": "gg", "rm-anova-hf": "hf"}
+
+
 def test_between(
     agg: pd.DataFrame, metric: str, pipelines: list[str], analysis: str = "auto"
 ) -> dict[str, Any] | None:
@@ -58,8 +62,11 @@ def test_between(
 
     With three or more pipelines, ``analysis="auto"`` picks repeated-measures ANOVA (with Tukey
     HSD) when the paired differences look normal and Friedman (with Nemenyi) otherwise;
-    ``"rm-anova"`` always takes the ANOVA, as a study that reported it did; ``"anova-oneway"`` takes
-    the one-way ANOVA with the paired test beside it (``_oneway_and_paired``)."""
+    ``"rm-anova"`` always takes the ANOVA, as a study that reported it did (Greenhouse–Geisser
+    where Mauchly's test rejects sphericity), ``"rm-anova-hf"`` likewise with Huynh–Feldt where
+    Mauchly rejects (the co-manipulation thesis's rule; ``stats.rm_anova(sphericity="hf")``);
+    ``"anova-oneway"`` takes the one-way ANOVA with the paired test beside it
+    (``_oneway_and_paired``)."""
     from .. import stats
 
     wide = agg[agg["metric"] == metric].pivot(index="unit", columns="pipeline", values="value")
@@ -100,16 +107,18 @@ def test_between(
     long = wide.reset_index().melt(id_vars="unit", var_name="pipeline", value_name="value")
     diffs = np.diff(wide.to_numpy(), axis=1)
     normal = all(stats.shapiro(d).normal for d in diffs.T if np.ptp(d) > 0)
-    if analysis == "rm-anova" or normal:
-        res = stats.rm_anova(long, dv="value", within="pipeline", subject="unit")
+    if analysis in RM_ANOVAS or normal:
+        sph = RM_ANOVAS.get(analysis, "gg")
+        res = stats.rm_anova(long, dv="value", within="pipeline", subject="unit", sphericity=sph)
         posthoc = [
             asdict(r) | {"stars": r.stars} for r in stats.tukey_hsd(long, dv="value", between="pipeline")
         ]
         pairs = "; ".join(f"{r['a']}–{r['b']} {stats.fmt_p(r['p'])} {r['stars']}" for r in posthoc)
+        correction = "Huynh–Feldt" if sph == "hf" else "Greenhouse–Geisser"
         why = (
-            "the study's analysis: repeated-measures ANOVA (Greenhouse–Geisser when Mauchly's test rejects "
+            f"the study's analysis: repeated-measures ANOVA ({correction} when Mauchly's test rejects "
             "sphericity), Tukey HSD post hoc"
-            if analysis == "rm-anova"
+            if analysis in RM_ANOVAS
             else "differences between pipelines normal (Shapiro-Wilk): repeated-measures ANOVA, Tukey HSD"
         )
         post = f"Tukey HSD: {pairs}"

@@ -74,16 +74,20 @@ def test_frames_at_50hz_zero_order_hold_and_both_filters():
     assert len(zp["t_ns"]) == 101 and np.all(np.diff(zp["t_ns"]) == 20_000_000)
     s = log["robot/state"]
     k = 7  # 140 ms: the 100 Hz sample at 140 ms exactly
-    np.testing.assert_array_equal(zp["state"][k], s.values[14])
+    np.testing.assert_array_equal(zp["state"][k, :9], s.values[14])
+    np.testing.assert_allclose(
+        zp["state"][k, 9:], (s.values[14, :3] - s.values[12, :3]) * 50.0
+    )  # velocity over a frame
     np.testing.assert_array_equal(zp["position"], zp["state"][:, :3])
+    assert zp["state"].shape[1] == 12 and np.all(zp["state"][0, 9:] == 0.0)
     assert zp["force"].shape == (101, 6)
     assert not np.allclose(zp["force"], ca["force"])
     # the zero-phase force tracks the noise-free force better than the raw sample does
-    raw = log["human/wrench"].values[::20]
+    raw = log["robot/wrench"].values[::20]
     assert np.std(np.diff(zp["force"][:, 0])) < np.std(np.diff(raw[:, 0]))
 
 
-@pytest.mark.parametrize("missing", ["human/wrench", "robot/state"])
+@pytest.mark.parametrize("missing", ["robot/wrench", "robot/state"])
 def test_missing_stream_is_named_with_the_file(missing, tmp_path):
     from replay.readers.writers import write_log
 
@@ -145,7 +149,7 @@ def test_batch_contract_shapes_and_padding():
     n = len(frames["state"])  # 51 frames per log; 50 samples each (the last has no future)
     assert len(ds) == 2 * (n - 1)
     b = ds.samples(np.array([0, n - 2, n - 1]))  # log 1 frame 0, log 1 frame n-2, log 2 frame 0
-    assert b["state"].shape == (3, 9) and b["force"].shape == (3, 10, 6)
+    assert b["state"].shape == (3, 12) and b["force"].shape == (3, 10, 6)
     assert b["actions"].shape == (3, 10, 3) and b["is_pad"].shape == (3, 10)
     assert b["future_force"].shape == (3, 10, 6) and b["future_pad"].shape == (3, 10)
     assert all(v.dtype.is_floating_point for k, v in b.items() if "pad" not in k)

@@ -140,14 +140,16 @@ def test_force_loss_applies_the_temporal_weights() -> None:
         z, mu, logvar = model.encode_latent(batch["state"], batch["actions"], batch["is_pad"])
         actions, memory = model.decode(batch["state"], batch["force"], None, z)
         pred = model._future_force(memory).numpy().astype(np.float64)
-    target = batch["future_force"].numpy().astype(np.float64)
+        # the study's target: the future frames' force features (the force encoder's projection)
+        target = model.force_encoder.proj(batch["future_force"]).numpy().astype(np.float64)
+    assert pred.shape == target.shape == (2, 10, cfg.force_proj)
     total, count = 0.0, 0
     for b in range(2):
         for t in range(10):
             if batch["future_pad"][b, t]:
                 continue
             weight = 1.4 if t < 4 else 0.9
-            for c in range(6):
+            for c in range(pred.shape[-1]):
                 x = abs(pred[b, t, c] - target[b, t, c])
                 total += weight * (0.5 * x * x if x < 1.0 else x - 0.5)
                 count += 1
@@ -165,6 +167,24 @@ def test_force_loss_applies_the_temporal_weights() -> None:
     w = force_time_weights(10)
     ratio = weighted_smooth_l1(p, far, pad, w) / weighted_smooth_l1(p, near, pad, w)
     assert ratio.item() == pytest.approx(0.9 / 1.4)
+
+
+def test_force_target_raw_and_features_back_to_force() -> None:
+    raw = PolicyConfig(model="afc", width=16, heads=2, ff=32, chunk=10, force_window=10, force_horizon=10,
+                       force_proj=16, force_out=16, force_target="force")  # fmt: skip
+    model = build_model(raw).eval()
+    batch = random_batch(raw, b=2)
+    with torch.no_grad():
+        assert torch.equal(model._force_target(batch["future_force"]), batch["future_force"])
+    feat = build_model(dataclasses.replace(raw, force_target="features")).eval()
+    x = torch.rand(3, 10, 6)
+    with torch.no_grad():
+        back = feat._features_to_force(feat.force_encoder.proj(x))
+    assert torch.allclose(back, x, atol=1e-4)  # predicted features read back as a force (viewer)
+    _, future = feat.predict(batch["state"], batch["force"])
+    assert future.shape == (2, 10, 6)
+    with pytest.raises(ValueError, match="force_target"):
+        PolicyConfig(model="afc", force_target="wrench")
 
 
 def toy(cfg: PolicyConfig, n: int, seed: int) -> dict:

@@ -95,7 +95,7 @@ def test_model_file_loads_with_weights_only_and_carries_the_normaliser(logs, mod
     for kind in ("state", "force", "action"):
         np.testing.assert_array_equal(p.normaliser.lo[kind], ds.normaliser.lo[kind])
         np.testing.assert_array_equal(p.normaliser.hi[kind], ds.normaliser.hi[kind])
-    pos, future = p.predict_chunk(np.r_[0.0, 0.0, 0.1, 1, 0, 0, 0, 1, 0], np.zeros((10, 6)))
+    pos, future = p.predict_chunk(np.r_[0.0, 0.0, 0.1, 1, 0, 0, 0, 1, 0, 0.05, 0, 0], np.zeros((10, 6)))
     assert pos.shape == (10, 3) and future.shape == (10, 6)
     assert np.all(np.isfinite(pos)) and np.all(np.isfinite(future))
 

@@ -296,21 +296,35 @@ def test_the_ten_schemes_and_their_folds():
     for s in SCHEMES:
         folds = split(s, table, seed=0)
         assert len(folds) == s.n_splits
-        test_rows = np.sort(np.concatenate([te for _, te in folds]))
-        assert np.array_equal(test_rows, np.arange(len(table)))  # every row tested once
+        if s.kind == "kfold":  # K folds: every row tested once
+            test_rows = np.sort(np.concatenate([te for _, te in folds]))
+            assert np.array_equal(test_rows, np.arange(len(table)))
         for tr, te in folds:
-            if s.kind == "subject":
+            assert len(tr) + len(te) == len(table) and not set(tr) & set(te)
+            if s.kind == "subject":  # N is the TRAINING subset: N participants, the rest tested
+                assert table.participant.iloc[tr].nunique() == s.size
+                assert table.participant.iloc[te].nunique() == 8 - s.size
                 assert not set(table.participant.iloc[tr]) & set(table.participant.iloc[te])
-            if s.kind == "trial":
-                assert not set(table.log_id.iloc[tr]) & set(table.log_id.iloc[te])
+            if s.kind == "trial":  # T trial numbers of every participant trained on, the rest tested
+                assert table.trial.iloc[tr].nunique() == s.size
+                assert table.trial.iloc[te].nunique() == 32 - s.size
+                assert not set(table.trial.iloc[tr]) & set(table.trial.iloc[te])
+                assert table.participant.iloc[tr].nunique() == 8  # every participant on both sides
+        if s.kind != "kfold":  # the draws differ, and are the seed's
+            assert len({tuple(tr) for tr, _ in folds}) == len(folds)
+            again = split(s, table, seed=0)
+            assert all(np.array_equal(a[0], b[0]) for a, b in zip(folds, again, strict=True))
     # K-fold is shuffled by the seed, reproducibly
     a, b, c = (split(SCHEMES[0], table, seed=s)[0][1] for s in (0, 0, 1))
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
 def test_a_scheme_needs_enough_groups():
-    with pytest.raises(ValueError, match="subject-6 needs at least 6 participants, the table has 4"):
-        split(SCHEMES[6], _cv_table(participants=4), seed=0)
+    with pytest.raises(ValueError, match="subject-6 needs at least 7 participants, the table has 6"):
+        split(SCHEMES[6], _cv_table(participants=6), seed=0)
+    split(SCHEMES[6], _cv_table(participants=7), seed=0)  # 6 to train on, 1 to test
+    with pytest.raises(ValueError, match="trial-26 needs at least 27 trial numbers, the table has 26"):
+        split(SCHEMES[9], _cv_table(trials=26), seed=0)
 
 
 def test_model_and_policy_metadata_must_be_plain_json():
@@ -323,3 +337,31 @@ def test_model_and_policy_metadata_must_be_plain_json():
         plain_meta({"x": object()})
     with pytest.raises(ValueError, match="^policy metadata must be plain JSON data"):
         plain_meta({"x": object()}, "policy")
+
+
+def test_the_thesis_rules_keep_the_published_wh_thresholds_and_derive_cd_cp():
+    from replay.features import FEATURE_NAMES
+    from replay.learn.rules import THESIS_WH, RuleClassifier
+
+    rng = np.random.default_rng(0)
+    n = 300
+    X = np.full((3 * n, len(FEATURE_NAMES)), 0.5)
+    i, j = FEATURE_NAMES.index("force_xy_negotiation"), FEATURE_NAMES.index("force_xy_team")
+    # WH: negotiation ~0.8, team ~0.85 (below the thesis's 0.90/0.95); CD: negotiation ~0.5; CP ~0.1
+    X[:n, i], X[:n, j] = rng.normal(0.8, 0.02, n), rng.normal(0.85, 0.02, n)
+    X[n : 2 * n, i], X[n : 2 * n, j] = rng.normal(0.5, 0.03, n), rng.normal(0.6, 0.05, n)
+    X[2 * n :, i], X[2 * n :, j] = rng.normal(0.1, 0.03, n), rng.normal(0.2, 0.05, n)
+    y = np.repeat([0, 1, 2], n)
+    thesis = RuleClassifier(variant="thesis").fit(X, y)
+    fitted = RuleClassifier().fit(X, y)
+    assert (
+        {k: thesis.thresholds_[k] for k in THESIS_WH} == THESIS_WH == {"negotiation_wh": 0.9, "team_wh": 0.95}
+    )
+    assert 0.2 < thesis.thresholds_["negotiation_cd"] < 0.4  # the CD/CP gap, derived
+    # the published WH test takes none of these WH windows (they are below it); the fitted one does
+    assert (thesis.predict(X[:n]) == 0).mean() == 0 and (fitted.predict(X[:n]) == 0).mean() > 0.95
+    assert (thesis.predict(X[n:]) == y[n:]).mean() > 0.99  # CD and CP still told apart
+    back = RuleClassifier.from_json(thesis.to_json())
+    assert back.variant == "thesis" and back.thresholds_ == thesis.thresholds_
+    with pytest.raises(ValueError, match="variant must be one of fitted, thesis"):
+        RuleClassifier(variant="paper").fit(X, y)

@@ -53,7 +53,7 @@ def separable_table(participants: int = 6, trials: int = 26, windows: int = 6, s
 
 @pytest.fixture(scope="module")
 def table() -> pd.DataFrame:
-    return separable_table(participants=5, trials=22, windows=5)
+    return separable_table(participants=5, trials=23, windows=5)
 
 
 def test_the_grids_are_the_studys():
@@ -70,12 +70,20 @@ def test_quick_training_separates_the_patterns(table, tmp_path):
     res = train_models(table, grid="quick", out=tmp_path / "r")
     s = res["summary"]
     assert s["schemes"] == ["kfold-5", "subject-4", "trial-22"]
+    from replay.learn.cv import schemes, split
+    from replay.learn.train import prepare_table
+
+    rows = prepare_table(table, FEATURE_NAMES)[0]
+    tested = sum(len(te) for sc in schemes("quick") for _, te in split(sc, rows, 0))
+    assert len(rows) < tested < 3 * len(rows)
     assert s["table"]["rows"] == len(table) - 1 and s["table"]["dropped"]["unlabelled"] == 1
     for fam in ("rf", "svm", "mlp", "rules"):
         f = s["families"][fam]
         assert f["accuracy"] > 0.97, fam
         assert min(f["per_class"].values()) > 0.95, fam
-        assert np.asarray(f["confusion"]).sum() == 3 * (len(table) - 1)  # out of fold, over 3 schemes
+        # held-out predictions over the 3 schemes: K-fold tests every row once, the two subset
+        # schemes their draws' held-out participants / trials
+        assert np.asarray(f["confusion"]).sum() == tested, fam
     th = s["families"]["rules"]["thresholds"]
     assert 0.1 < th["negotiation_cd"] < 0.45  # between opposed (~0) and perpendicular (~0.5) forces
     # the 30 -> 15 reduction keeps the force features, drops exactly the torque ones
@@ -146,7 +154,7 @@ def test_twice_gives_identical_files_whatever_n_jobs(tmp_path):
 
 
 def test_the_full_grid_scores_every_configuration_on_ten_schemes(tmp_path):
-    table = separable_table(participants=6, trials=26, windows=3)
+    table = separable_table(participants=7, trials=27, windows=3)  # subject-6 and trial-26 need one more
     res = train_models(table, models=("rules",), grid="full", out=tmp_path / "g")
     s = res["summary"]
     assert len(s["schemes"]) == 10 and not s["skipped_schemes"]
@@ -156,10 +164,10 @@ def test_the_full_grid_scores_every_configuration_on_ten_schemes(tmp_path):
 
 
 def test_too_few_participants_skip_schemes_and_bad_input_fails(tmp_path):
-    few = separable_table(participants=4, trials=26, windows=3, seed=1)
+    few = separable_table(participants=5, trials=26, windows=3, seed=1)
     s = train_models(few, models=("rules",), grid="full", reduction=False)["summary"]
-    assert "subject-5" in s["skipped_schemes"] and "subject-6" in s["skipped_schemes"]
-    assert "subject-4" in s["schemes"] and len(s["schemes"]) == 8
+    assert set(s["skipped_schemes"]) == {"subject-5", "subject-6", "trial-26"}
+    assert "subject-4" in s["schemes"] and len(s["schemes"]) == 7
     with pytest.raises(ValueError, match="unknown model family 'knn'"):
         train_models(few, models=("knn",))
     with pytest.raises(ValueError, match="lacks the column"):

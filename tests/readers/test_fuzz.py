@@ -24,21 +24,6 @@ CI_INPUTS = 500
 CI_SEED = 20261216
 REGRESSIONS = Path(__file__).parent / "fuzz_regressions"
 
-#: files whose fixes belong to other engineers: a failure raised there is reported, not failed on
-ELSEWHERE = (
-    "replay/readers/mcap.py",
-    "replay/readers/rosbag1.py",
-    "replay/readers/tabular.py",
-    "replay/readers/table_layout.py",
-    "replay/labeling/store.py",
-    "replay/log.py",
-)
-
-
-def _elsewhere(entry: dict) -> bool:
-    where = entry.get("where") or entry.get("owner") or ""  # a hang has no "where"
-    return any(where.startswith(f) for f in ELSEWHERE)
-
 
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory) -> Path:
@@ -106,14 +91,7 @@ def test_ci_campaign_has_no_unhandled_input(target, corpus, tmp_path):
     counts = rep.counts[target]
     assert sum(counts.values()) == CI_INPUTS
     assert counts[fuzz.OK] + counts[fuzz.HANDLED] > 0
-    ours = [u for u in rep.unhandled if not _elsewhere(u)]
-    assert not ours, json.dumps(ours[:5], indent=1)
-    if rep.unhandled:  # only in files other engineers own: recorded for them (see the report)
-        first = rep.unhandled[0]
-        pytest.xfail(
-            f"{len(rep.unhandled)} unhandled in files owned elsewhere, first {first['exception'][:120]} "
-            f"at {first['where']}"
-        )
+    assert not rep.unhandled, json.dumps(rep.unhandled[:5], indent=1)
 
 
 # --------------------------------------------------------------------------- format by content and name
@@ -230,16 +208,7 @@ def _regressions() -> list:
     cases = []
     for info_path in sorted(REGRESSIONS.glob("*/*.case.json")):
         info = json.loads(info_path.read_text())
-        marks = []
-        if _elsewhere(info) and not info.get("fixed"):  # "fixed": passes now, asserted
-            marks.append(
-                pytest.mark.xfail(
-                    strict=False,
-                    reason=f"{info.get('exception', '')[:100]} at {info.get('where')}: "
-                    f"a fix for the owner of {(info.get('where') or info.get('owner', '')).split(':')[0]}",
-                )
-            )
-        cases.append(pytest.param(info_path, id=f"{info['target']}/{info_path.stem}", marks=marks))
+        cases.append(pytest.param(info_path, id=f"{info['target']}/{info_path.stem}"))
     return cases
 
 

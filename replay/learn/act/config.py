@@ -49,7 +49,9 @@ class PolicyConfig:
     dropout: float = 0.0
     kl_weight: float = 10.0
     force_loss_weight: float = 0.3
-    state_dim: int = 9
+    # AFC's force-prediction target: "features" (the study's: the next frames' force features) or "force"
+    force_target: str = "features"
+    state_dim: int = 12  # the 9-D state and the velocity (data.POLICY_STATE_COLUMNS)
     force_dim: int = 6
     action_dim: int = 3
     image_encoder: str = ""
@@ -81,6 +83,8 @@ class PolicyConfig:
             raise ValueError(f"cvae_layers must be at least 0, got {self.cvae_layers}")
         if not 1 <= self.execute <= self.chunk:
             raise ValueError(f"execute {self.execute} must lie in 1..chunk ({self.chunk})")
+        if self.force_target not in ("features", "force"):
+            raise ValueError(f"force_target must be 'features' or 'force', not {self.force_target!r}")
         if len(self.image_shape) != 2:
             raise ValueError(f"image_shape must be (H, W), got {self.image_shape}")
         if self.image_encoder and min(self.image_shape) < 1:

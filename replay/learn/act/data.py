@@ -1,10 +1,15 @@
 """Training data of the action-chunking policies: 50 Hz frames, filtering, normalisation, batches.
 
-A co-transport log holds ``human/wrench`` at 1 kHz (the wrist F/T sensor, world frame, N and
-N·m) and ``robot/state`` at 100 Hz (x y z in m and the first two columns of R(world←ee), the
-continuous 6-D rotation representation). The policy sees frames at ``CONTROL_HZ`` (50 Hz,
-20 ms): each frame is a zero-order hold (the latest sample at or before the frame's time) of
-the state and of the force, and, when the model uses images, of ``camera/top``.
+A co-transport log holds ``robot/wrench`` at 1 kHz (the robot's wrist F/T sensor between the
+gripper and the tray: the person's push carried through the tray, with the tray's inertia, an
+offset and noise; world frame, N and N·m) and ``robot/state`` at 100 Hz (x y z in m and the
+first two columns of R(world←ee), the continuous 6-D rotation representation). The policy sees
+frames at ``CONTROL_HZ`` (50 Hz, 20 ms): each frame is a zero-order hold (the latest sample at
+or before the frame's time) of the state and of the force, and, when the model uses images, of
+``camera/top``. The policy's state is the 9-D state plus the grasp point's velocity (vx vy vz,
+m/s, world frame: the backward difference of the held positions over one frame, 0 at the first
+frame), what the study's ACT sees when it has no images (``STATE_DIM`` 12); the pipelines
+compute it the same way tick by tick (``with_velocity``).
 
 Filtering. The force is low-passed by a 2nd-order Butterworth at ``FILTER_HZ`` (10 Hz):
 - when building a training set, ZERO-PHASE (``sosfiltfilt``, forward and backward, on the
@@ -50,8 +55,10 @@ if TYPE_CHECKING:
 CONTROL_HZ = 50.0  # policy frames, engine ticks
 FILTER_HZ = 10.0  # force low-pass cut-off
 FILTER_ORDER = 2
-FORCE, STATE, CAMERA = "human/wrench", "robot/state", "camera/top"
+FORCE, STATE, CAMERA = "robot/wrench", "robot/state", "camera/top"
 STATE_COLUMNS = ("x", "y", "z", "r11", "r21", "r31", "r12", "r22", "r32")
+POLICY_STATE_COLUMNS = STATE_COLUMNS + ("vx", "vy", "vz")
+STATE_DIM = len(POLICY_STATE_COLUMNS)
 FRAME_NS = int(round(1e9 / CONTROL_HZ))
 _MIN_SPAN = 1e-9
 
@@ -64,7 +71,7 @@ def feature_layout(cfg: PolicyConfig) -> dict[str, Any]:
     return {
         "streams": {"force": FORCE, "state": STATE, "images": CAMERA if images else ""},
         "force_columns": list(WRENCH_COLUMNS),
-        "state_columns": list(STATE_COLUMNS),
+        "state_columns": list(POLICY_STATE_COLUMNS),
         "action_columns": ["dx", "dy", "dz"],
         "actions": "relative: the next chunk frames' positions minus the current position (m, world axes)",
         "control_hz": CONTROL_HZ,
@@ -188,8 +195,8 @@ def frames_from_log(
         force = _hold(f.t_ns, filter_zero_phase(f.values, rate), t)
     else:
         force = CausalFilter(CONTROL_HZ).block(_hold(f.t_ns, f.values, t))
-    state = _hold(s.t_ns, s.values, t)
-    out = {"t_ns": t, "state": state, "force": force, "position": state[:, :3].copy()}
+    held = _hold(s.t_ns, s.values, t)
+    out = {"t_ns": t, "state": with_velocity(held), "force": force, "position": held[:, :3].copy()}
     if cfg.image_encoder:
         h, w = (int(v) for v in cfg.image_shape)
         cam = log[CAMERA]
@@ -197,6 +204,18 @@ def frames_from_log(
             raise ValueError(f"{name}: {CAMERA!r} has {cam.values.shape[1]} columns, not {h}×{w}")
         out["images"] = _hold(cam.t_ns, cam.values, t).reshape(len(t), h, w)
     return out
+
+
+def with_velocity(state: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+    """The policy's state: ``state`` (K, 9) with the velocity of its positions appended (K, 12),
+    the backward difference over one frame (m/s); the first row's velocity is from ``previous``
+    (the position one frame before, (3,)), else 0."""
+    st = np.atleast_2d(np.asarray(state, dtype=np.float64))
+    pos = st[:, :3]
+    before = np.vstack(
+        [pos[:1] if previous is None else np.asarray(previous, dtype=np.float64)[None, :3], pos[:-1]]
+    )
+    return np.hstack([st, (pos - before) * CONTROL_HZ])
 
 
 # -- normalisation --------------------------------------------------------------------------------

@@ -108,7 +108,8 @@ class Policy:
     def predict_chunk(
         self, state: np.ndarray, force_hist: np.ndarray, image: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray | None]:
-        """One chunk from raw inputs: ``state`` (9,) (m and 1, world frame), ``force_hist``
+        """One chunk from raw inputs: ``state`` (12,) (the 9-D state and the velocity, m, 1 and
+        m/s, world frame; ``data.with_velocity``), ``force_hist``
         (force_window, 6) of filtered force (N, N·m; last row = now), ``image`` (H, W) in [0, 1]
         when the model uses images. Returns positions of the next ``chunk`` frames (chunk, 3)
         in m, world frame (the model's relative chunk added to the current position), and for

@@ -8,8 +8,12 @@ normalised units. Tokens of the main Transformer encoder:
 - ACT_force: the same encoder and decoder, plus an independent force branch (an MLP over the
   history) whose feature is concatenated with every decoder output before the action head.
 - AFC: [latent, state, force, image tokens…], the force token from a small force Transformer;
-  a second decoder predicts the force of the next ``force_horizon`` frames from the encoder
-  memory, and its weighted Smooth-L1 loss joins ACT's loss.
+  a second decoder predicts, from the encoder memory, the force FEATURES of the next
+  ``force_horizon`` frames (``force_target = "features"``, the study's target: each future
+  frame's force through the force Transformer's own per-sample projection, taken as a fixed
+  target, without gradient), or the raw 6-D force (``"force"``); its weighted Smooth-L1 loss
+  joins ACT's loss. At inference the predicted features are mapped back to a force (N, N·m)
+  by the least-squares inverse of that projection, for the debug stream and the viewer.
 
 Training uses the CVAE encoder over [CLS, state, action tokens] (padded steps masked) and a
 reparameterised latent; inference uses z = 0.
@@ -79,6 +83,12 @@ class ACTPolicy(nn.Module):
     def _future_force(self, memory: Tensor) -> Tensor | None:
         return None
 
+    def _force_target(self, future_force: Tensor) -> Tensor:
+        return future_force
+
+    def _features_to_force(self, future: Tensor) -> Tensor:
+        return future
+
     # --- the shared path ---
 
     def _check(self, state: Tensor, force: Tensor | None, images: Tensor | None) -> None:
@@ -139,7 +149,8 @@ class ACTPolicy(nn.Module):
         future = self._future_force(memory)
         if future is not None:
             w = force_time_weights(self.cfg.force_horizon)
-            out["force"] = weighted_smooth_l1(future, batch["future_force"], batch["future_pad"], w)
+            target = self._force_target(batch["future_force"])
+            out["force"] = weighted_smooth_l1(future, target, batch["future_pad"], w)
             out["loss"] = out["loss"] + self.cfg.force_loss_weight * out["force"]
         return out
 
@@ -156,7 +167,8 @@ class ACTPolicy(nn.Module):
                 self._check(state, force, images)
                 z = state.new_zeros(state.shape[0], self.cfg.latent)
                 actions, memory = self.decode(state, force, images, z)
-                return actions, self._future_force(memory)
+                future = self._future_force(memory)
+                return actions, (None if future is None else self._features_to_force(future))
         finally:
             self.train(was_training)
 
@@ -193,7 +205,25 @@ class AFCPolicy(ACTPolicy):
         self.force_token = nn.Linear(cfg.force_out, cfg.width)
         self.force_queries = learned_positions(cfg.force_horizon, cfg.width)
         self.force_decoder = decoder_stack(cfg, 1)
-        self.force_head = nn.Linear(cfg.width, cfg.force_dim)
+        out = cfg.force_proj if cfg.force_target == "features" else cfg.force_dim
+        self.force_head = nn.Linear(cfg.width, out)
+
+    def _force_target(self, future_force: Tensor) -> Tensor:
+        """The prediction's target: the future frames' force features (the force Transformer's
+        per-sample projection, detached so the target cannot collapse to meet the prediction),
+        or the normalised force itself."""
+        if self.cfg.force_target != "features":
+            return future_force
+        with torch.no_grad():
+            return self.force_encoder.proj(future_force)
+
+    def _features_to_force(self, future: Tensor) -> Tensor:
+        """Predicted features (B, H, force_proj) back to normalised force (B, H, 6): the least-
+        squares solution of ``proj(f) = feature``."""
+        if self.cfg.force_target != "features":
+            return future
+        proj = self.force_encoder.proj
+        return (future - proj.bias) @ torch.linalg.pinv(proj.weight).T
 
     def _force_tokens(self, force: Tensor | None) -> list[Tensor]:
         return [self.force_token(self.force_encoder(force))[:, None]]

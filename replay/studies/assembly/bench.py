@@ -36,7 +36,8 @@ def assembly_benchmark(
         say(f"  assembly preset {i + 1}/{repeats}")
         out = work / f"assembly-{i}"
         t0 = time.perf_counter()
-        run_study("assembly", out, participants=participants, progress=False)
+        # the preset itself: its sensitivity grid is a separate analysis, not part of the timing
+        run_study("assembly", out, participants=participants, progress=False, sensitivity=False)
         whole.append(time.perf_counter() - t0)
         df = pd.read_parquet(out / "metrics.parquet")
         times = df[df.metric == "task_completion_time"]["value"]

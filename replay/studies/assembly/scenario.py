@@ -16,22 +16,28 @@ study's Table 1); the robot hovers its camera over each one for a photo. Precede
 Constraint codes (the log's ``task/constraints`` stream and the pipelines): 1 robot, 2 human,
 3 free. ``task/min_times`` holds each piece's minimum human task time (s).
 
-The hand makes minimum-jerk reaches (``replay.motion.reach_path``) between pieces, works on each
-for its duration (at least the minimum time) and picks its order with variability across
-synthetic participants (each draws a preferred order and speeds from the participant seed);
-it never starts WP3 before the robot's photo of it and waits where it is until then; with every
-piece done it withdraws the hand to its rest position. The robot
-is the Kinova's kinematic model (pinocchio): its joints follow the commanded end-effector
-twist by damped least squares, and the end-effector pose is forward kinematics. A photo is
-taken when the camera has hovered ``PHOTO_S`` within ``HOVER_M`` and ``HOVER_RAD`` of a
-piece's goal pose. The trial ends when every task of both is done.
+The participant (``replay.studies.assembly.human``, re-exported here) makes minimum-jerk reaches
+between pieces, works on each for its duration (at least the minimum time) and picks its order
+with variability across synthetic participants; it watches the robot: it infers the robot's goal
+piece from its motion seen a reaction delay late, skips or waits for a piece the robot heads for,
+and knows a photo from the station's sound (or, without it, when the camera leaves the piece). It
+never starts WP3 before it knows of the robot's photo; with every piece done it withdraws the hand
+to its rest position. The hand is observed with the participant's tracking noise (about 2 cm per
+axis, Kinect-class). The robot is the Kinova's kinematic model (pinocchio) at the station's back
+right corner: its joints follow the commanded end-effector twist by damped least squares, and the
+end-effector pose is forward kinematics. A photo is taken when the camera has hovered ``PHOTO_S``
+within ``HOVER_M`` and ``HOVER_RAD`` of a piece's goal pose while the human does not work on that
+piece (one agent per piece); the human model waits at a piece the camera holds. The trial ends
+when every task of both is done.
 
 World streams per tick: ``hand/pose``, ``robot/ee_pose`` (world frame), ``objects/<id>/pose``,
 ``task/constraints``, ``task/min_times``, ``task/goal_poses`` (the robot's goal pose per piece,
-flattened G×7), ``task/robot_done`` and ``task/human_done`` (0/1 per piece), ``human/phase``
-(0 reaching, 1 working, 2 waiting, 3 finished) and ``robot/activity`` (0 idle, 1 moving,
-2 photographing). Events: ``trial_start``, ``work_start`` and ``done`` (``object``, ``by``),
-``trial_end``.
+flattened G×7), ``task/robot_done`` and ``task/human_done`` (0/1 per piece), ``task/occupancy``
+(per piece: 0 free, 1 under the robot's camera for its photo, 2 the human's), ``human/phase``
+(0 reaching, 1 working, 2 waiting, 3 finished, 4 before the hand's start) and ``robot/activity``
+(0 idle, 1 moving, 2 photographing). Events: ``trial_start``, ``work_start`` and ``done``
+(``object``, ``by``), ``same_piece`` (``object``, ``blocked``: ``human`` or ``robot``, the agent
+that had to wait), ``trial_end``.
 """
 
 from __future__ import annotations
@@ -46,11 +52,24 @@ import pinocchio as pin
 
 from replay import scenarios as registry
 from replay.log import EPOCH_NS, POSE_COLUMNS, POSE_UNITS, TWIST_COLUMNS, TWIST_UNITS, Event, Log, Stream
-from replay.motion import reach_path
 from replay.pipelines.assembly import HOVER_M, HOVER_RAD, PHOTO_S  # one photo rule for world and robot
 from replay.pipelines.base import Command, Context, Observation
 
-ROBOT, HUMAN, FREE = 1, 2, 3  # constraint codes
+from .human import (
+    BEFORE_START,
+    FREE,
+    HAND_OFFSET,
+    HAND_REST,
+    HUMAN,
+    PARTNER_KNOBS,
+    ROBOT,
+    AssemblyHuman,
+    HandAction,
+    Participant,
+    check_partner,
+    participant,
+)
+
 WORKPIECES = ("WP1", "WP2", "WP3", "WP4")
 #: the study's Table 1: human task and constraint per workpiece
 TABLE1 = {
@@ -61,17 +80,21 @@ TABLE1 = {
 }
 #: minimum human task times (s): ours, from the tasks' sizes (4 screws take longer than 2 measures)
 MIN_TIMES = {"WP1": 8.0, "WP2": 5.0, "WP3": 6.0, "WP4": 8.0}
+#: m: the row of pieces, 12 cm apart (ours: the positions are configurable; the row is this tight
+#: so that the JACO2 at the station's corner reaches every goal pose, which its pinocchio model with
+#: the camera pointing down does to about 0.5 m from the base)
 DEFAULT_POSITIONS = {
-    "WP1": (-0.3, 0.0, 0.02),
-    "WP2": (-0.1, 0.0, 0.02),
-    "WP3": (0.1, 0.0, 0.02),
-    "WP4": (0.3, 0.0, 0.02),
+    "WP1": (-0.18, 0.0, 0.02),
+    "WP2": (-0.06, 0.0, 0.02),
+    "WP3": (0.06, 0.0, 0.02),
+    "WP4": (0.18, 0.0, 0.02),
 }
 CAMERA_HEIGHT = 0.15  # m above a piece: the robot's goal pose
 CAMERA_QUAT = (1.0, 0.0, 0.0, 0.0)  # camera (the end effector's z axis) pointing down
-ROBOT_BASE = (0.0, 0.45, 0.0)  # m, world frame; the base's axes are the world's
-HAND_REST = (0.0, -0.35, 0.05)
-HAND_OFFSET = (0.0, -0.03, 0.03)  # the hand's working position relative to a piece
+#: m, world frame; the base's axes are the world's. The JACO2 stands at the station's back right
+#: corner (issue #18: the study's arm is at the corner, not the centre): beside WP4's end of the row,
+#: 25 cm behind it, on the far side from the person
+ROBOT_BASE = (0.20, 0.25, 0.0)
 CONTROL_HZ = 10.0  # the planner's rate: a hindsight decision and a twist every 0.1 s
 MAX_S = 120.0
 MOVING_SPEED = 0.005  # m/s (or rad/s): a slower commanded twist leaves the robot idle
@@ -170,111 +193,7 @@ def quat_angle(a: np.ndarray, b: np.ndarray) -> float:
     return 2.0 * float(np.arccos(min(1.0, dot)))
 
 
-# -- the synthetic participant ----------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Participant:
-    order: tuple[str, ...]  # preferred order of the pieces
-    reach_s: float  # duration of one reach
-    slowness: tuple[float, ...]  # task duration / minimum time, per piece in ``order``
-    curvature: float
-    noise_m: float
-
-
-def participant(number: int, seed: int = 0, pieces: tuple[str, ...] = WORKPIECES) -> Participant:
-    rng = np.random.default_rng([seed, number, 0xA55E])
-    order = tuple(pieces[i] for i in rng.permutation(len(pieces)))
-    return Participant(
-        order,
-        float(rng.uniform(0.8, 1.4)),
-        tuple(float(x) for x in rng.uniform(1.05, 1.5, len(pieces))),
-        float(rng.uniform(-0.03, 0.03)),
-        float(rng.uniform(0.0005, 0.0015)),
-    )
-
-
-@dataclass(frozen=True)
-class HandAction:
-    """The human's action at a tick: hand position (m), phase, and a piece started or finished."""
-
-    position: np.ndarray
-    phase: int
-    started: str = ""
-    finished: str = ""
-
-
-@dataclass
-class AssemblyHuman:
-    """Works through the pieces in the participant's order; WP3-like pieces (human constraint)
-    wait for the robot's photo; meanwhile other pieces come first, and with none left the hand waits."""
-
-    person: Participant
-    task: dict
-    start_s: float = 0.5
-
-    def reset(self, ctx: Context) -> None:
-        self.pieces = tuple(self.task["objects"])
-        self.durations = {
-            g: self.task["min_times"][g] * s
-            for g, s in zip(self.person.order, self.person.slowness, strict=True)
-        }
-        self.done: list[str] = []
-        self.pos = np.array(HAND_REST)
-        self.current: str | None = None
-        self.from_pos, self.t_reach, self.t_work = self.pos.copy(), 0.0, None
-        self.t0: float | None = None
-        self.t_home: float | None = None
-
-    def _next(self, robot_done: np.ndarray) -> str | None:
-        for g in self.person.order:
-            i = self.pieces.index(g)
-            if g in self.done:
-                continue
-            if self.task["constraints"][g] == HUMAN and robot_done[i] < 0.5:
-                continue
-            return g
-        return None
-
-    def act(self, t_ns: int, obs: Observation) -> HandAction:
-        t = t_ns / 1e9
-        if self.t0 is None:
-            self.t0 = t + self.start_s
-        if t < self.t0:
-            return HandAction(self.pos.copy(), 2)
-        started = finished = ""
-        if (
-            self.current is not None
-            and self.t_work is not None
-            and t - self.t_work >= self.durations[self.current]
-        ):
-            finished = self.current
-            self.done.append(self.current)
-            self.current, self.t_work = None, None
-        if self.current is None:
-            if len(self.done) == len(self.pieces):
-                # all done: the hand withdraws to its rest position and stays there
-                if self.t_home is None:
-                    self.from_pos, self.t_home = self.pos.copy(), t
-                self.pos = reach_path(
-                    np.array([t]), self.from_pos, np.array(HAND_REST), self.t_home, self.person.reach_s, 0.0
-                )[0]
-                return HandAction(self.pos.copy(), 3, finished=finished)
-            rd = obs.get("task/robot_done")
-            nxt = self._next(np.zeros(len(self.pieces)) if rd is None else rd)
-            if nxt is None:
-                return HandAction(self.pos.copy(), 2, finished=finished)
-            self.current, self.from_pos, self.t_reach = nxt, self.pos.copy(), t
-        goal = np.array(self.task["objects"][self.current]) + HAND_OFFSET
-        if self.t_work is None:
-            self.pos = reach_path(
-                np.array([t]), self.from_pos, goal, self.t_reach, self.person.reach_s, self.person.curvature
-            )[0]
-            if t - self.t_reach >= self.person.reach_s:
-                self.t_work, started = t, self.current
-            else:
-                return HandAction(self.pos.copy(), 0, finished=finished)
-        return HandAction(self.pos.copy(), 1, started, finished)
+# -- the synthetic participant: ``human.py`` (re-exported here) ----------------------------------
 
 
 # -- the world --------------------------------------------------------------------------------
@@ -292,16 +211,26 @@ class WorldState:
     robot_done: tuple[bool, ...]
     human_done: tuple[bool, ...]
     hover_s: float = 0.0
-    phase: int = 2
+    phase: int = BEFORE_START
     activity: int = 0
     events: tuple[Event, ...] = ()
     ended: bool = False
+    human_on: int = -1  # the piece the human works on (-1: none)
+    robot_on: int = -1  # the piece the camera hovers over for its photo (-1: none)
+    human_blocked: int = -1  # the piece the human waits at because the robot holds it
+    robot_blocked: int = -1  # the piece the camera waits over because the human works on it
 
 
 class AssemblyWorld:
-    """The station: pieces, the hand the human model moves, the Kinova driven by the twist."""
+    """The station: pieces, the hand the human model moves, the Kinova driven by the twist.
 
-    def __init__(self, task: dict, noise_m: float = 0.001) -> None:
+    One agent per piece (the study: human and robot cannot work on one piece at the same time):
+    the camera's hover over a piece the human works on does not count toward its photo, and the
+    human model waits at a piece the camera holds (``task/occupancy``: 0 free, 1 the robot's, 2
+    the human's); each such wait is a ``same_piece`` event (``object``, ``blocked``: who waits).
+    ``noise_m`` is the hand tracking's standard deviation per axis (m)."""
+
+    def __init__(self, task: dict, noise_m: float = 0.02) -> None:
         self.task = task
         self.pieces = tuple(task["objects"])
         self.positions = {g: np.array(task["objects"][g], dtype=float) for g in self.pieces}
@@ -321,6 +250,7 @@ class AssemblyWorld:
         self.columns["task/min_times"] = (self.pieces, ("s",) * len(self.pieces))
         self.columns["task/robot_done"] = (self.pieces, ("1",) * len(self.pieces))
         self.columns["task/human_done"] = (self.pieces, ("1",) * len(self.pieces))
+        self.columns["task/occupancy"] = (self.pieces, ("code",) * len(self.pieces))
         self.columns["task/goal_poses"] = (
             tuple(f"{g}.{c}" for g in self.pieces for c in POSE_COLUMNS),
             POSE_UNITS * len(self.pieces),
@@ -344,11 +274,20 @@ class AssemblyWorld:
             "robot/ee_pose": state.ee,
             "task/robot_done": np.array(state.robot_done, dtype=float),
             "task/human_done": np.array(state.human_done, dtype=float),
+            "task/occupancy": self._occupancy(state),
             "human/phase": np.array([float(state.phase)]),
             "robot/activity": np.array([float(state.activity)]),
             **self._static,  # constant arrays, never written to
         }
         return Observation(state.t_ns, values, {k: state.t_ns for k in values})
+
+    def _occupancy(self, state: WorldState) -> np.ndarray:
+        occ = np.zeros(len(self.pieces))
+        if state.robot_on >= 0:
+            occ[state.robot_on] = 1.0
+        if state.human_on >= 0:
+            occ[state.human_on] = 2.0
+        return occ
 
     def step(self, state: WorldState, command: Command, human: HandAction, dt_ns: int) -> WorldState:
         t = state.t_ns + dt_ns
@@ -365,13 +304,23 @@ class AssemblyWorld:
             q, ee, jac = state.q, state.ee, state.jac
         events = state.events
         robot_done, human_done = state.robot_done, state.human_done
+        human_on = state.human_on
         if human.started:
+            k = self.pieces.index(human.started)
+            if state.robot_on == k:
+                raise RuntimeError(f"the human model started {human.started} while the robot holds it")
+            human_on = k
             events += (Event(t, "work_start", {"object": human.started, "by": "human"}),)
         if human.finished:
             i = self.pieces.index(human.finished)
             human_done = human_done[:i] + (True,) + human_done[i + 1 :]
+            human_on = -1 if human_on == i else human_on
             events += (Event(t, "done", {"object": human.finished, "by": "human"}),)
-        # the camera over a piece not yet photographed: hovering there counts toward its photo
+        human_blocked = self.pieces.index(human.blocked) if human.blocked else -1
+        if human_blocked >= 0 and human_blocked != state.human_blocked:
+            events += (Event(t, "same_piece", {"object": human.blocked, "blocked": "human"}),)
+        # the camera over a piece not yet photographed: hovering there counts toward its photo,
+        # unless the human works on that piece (one agent per piece)
         ex, ey, ez = float(ee[0]), float(ee[1]), float(ee[2])
         i, best = -1, HOVER_M
         for k, (gx, gy, gz) in enumerate(self._goal_xyz):
@@ -379,9 +328,14 @@ class AssemblyWorld:
             if d < best:
                 i, best = k, d
         over = i >= 0 and not robot_done[i] and quat_angle(ee[3:], self.goals[i, 3:]) < HOVER_RAD
+        robot_blocked = i if over and i == human_on else -1
+        if robot_blocked >= 0 and robot_blocked != state.robot_blocked:
+            events += (Event(t, "same_piece", {"object": self.pieces[i], "blocked": "robot"}),)
+        over = over and robot_blocked < 0
         hover = state.hover_s + dt_s if over else 0.0
+        robot_on = i if over else -1
         if over and hover >= PHOTO_S - 1e-9:
-            robot_done, hover = robot_done[:i] + (True,) + robot_done[i + 1 :], 0.0
+            robot_done, hover, robot_on = robot_done[:i] + (True,) + robot_done[i + 1 :], 0.0, -1
             events += (Event(t, "done", {"object": self.pieces[i], "by": "robot"}),)
         activity = 2 if over else 1 if moving else 0
         ended = all(robot_done) and all(human_done)
@@ -401,6 +355,10 @@ class AssemblyWorld:
             activity,
             events,
             ended,
+            human_on,
+            robot_on,
+            human_blocked,
+            robot_blocked,
         )
 
     def done(self, state: WorldState) -> bool:
@@ -422,12 +380,16 @@ def _task(metadata: dict) -> dict:
 
 def closed_loop_setup(metadata: dict, seed: int = 0) -> tuple[AssemblyWorld, AssemblyHuman, dict]:
     """The world, participant (``metadata["participant"]``, drawn with the log's synthesis seed,
-    else ``seed``) and task description that re-simulate an assembly log's trial."""
+    else ``seed``, with the log's partner overrides ``metadata["partner"]``) and task description
+    that re-simulate an assembly log's trial."""
     task = _task(metadata)
     person = participant(
-        int(metadata.get("participant", 1)), int(metadata.get("seed", seed)), tuple(task["objects"])
+        int(metadata.get("participant", 1)),
+        int(metadata.get("seed", seed)),
+        tuple(task["objects"]),
+        metadata.get("partner") or {},
     )
-    return AssemblyWorld(task), AssemblyHuman(person, task), task
+    return AssemblyWorld(task, person.noise_m), AssemblyHuman(person, task), task
 
 
 def plan_log(meta: dict) -> Log:
@@ -446,10 +408,19 @@ def plan_log(meta: dict) -> Log:
     return Log.from_streams(streams, [Event(EPOCH_NS, "trial_start", {})], metadata=meta)
 
 
-def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: str = "") -> Log:
+def synthesize(
+    participant: int = 1,
+    trial: int = 1,
+    seed: int = 0,
+    condition: str = "",
+    partner: dict[str, float] | None = None,
+) -> Log:
     """One trial as a log, the robot run by ``condition`` (a pipeline name; default
     ``assembly-hindsight``): every world stream at ``CONTROL_HZ`` plus ``robot/cmd_twist``.
-    ``condition="plan"`` gives the trial's plan only (``plan_log``), for closed-loop comparisons."""
+    ``condition="plan"`` gives the trial's plan only (``plan_log``), for closed-loop comparisons.
+    ``partner`` overrides the participant's drawn values (``PARTNER_KNOBS``: multipliers, 1.0 the
+    drawn value); a non-empty one is kept in ``metadata["partner"]``."""
+    partner = check_partner(partner)
     from replay.engine import run_closed_loop
     from replay.pipelines import make_pipeline
 
@@ -464,6 +435,8 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
         "pipeline": pipe,
         "scenario_description": description(),
     }
+    if partner:
+        meta["partner"] = partner
     if pipe == "plan":
         return plan_log({**meta, "pipeline": ""})
     world, human, task = closed_loop_setup(meta, seed)
@@ -485,7 +458,18 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
     return Log.from_streams(streams, run.world.events, metadata=meta)
 
 
-__all__ = ["AssemblyWorld", "AssemblyHuman", "closed_loop_setup", "synthesize", "description"]
+__all__ = [
+    "AssemblyWorld",
+    "AssemblyHuman",
+    "HAND_OFFSET",
+    "HandAction",
+    "Participant",
+    "PARTNER_KNOBS",
+    "closed_loop_setup",
+    "participant",
+    "synthesize",
+    "description",
+]
 
 
 def _from_recording(log: Log) -> Log | None:
@@ -503,4 +487,5 @@ SCENARIO = registry.Scenario(
     rate_hz=CONTROL_HZ,
     max_s=MAX_S,
     from_recording=_from_recording,
+    partner=dict(PARTNER_KNOBS),
 )

@@ -8,7 +8,8 @@
 - ``assembly/goal_probs``: ``BarChart`` of the belief (``intent/probs``) per tick, one bar per piece.
 - ``world/run/goal``: the robot's chosen goal pose (``command/target``) as a wireframe box; the
   twist and the hand are the generic ``world/run/twist`` and ``world/hand/pose``.
-- ``assembly/events``: ``TextLog`` of work starts, tasks done and the robot's goal changes.
+- ``assembly/events``: ``TextLog`` of work starts, tasks done, same-piece waits and the robot's
+  goal changes.
 """
 
 from __future__ import annotations
@@ -96,6 +97,13 @@ def send_assembly(rec: rr.RecordingStream, log: Log, run: Run | None) -> None:
         for e in log.events
         if e.kind in ("work_start", "done")
     ]
+    # one agent per piece: the station made one wait at a piece the other held
+    texts += [
+        (e.t_ns, f"same piece {e.data.get('object', '')} ({e.data.get('blocked', '')} waits)")
+        for e in log.events
+        if e.kind == "same_piece"
+    ]
+    texts.sort(key=lambda x: x[0])
     if run is None:
         send_text(rec, "assembly/events", [a for a, _ in texts], [b for _, b in texts])
         return
@@ -104,6 +112,7 @@ def send_assembly(rec: rr.RecordingStream, log: Log, run: Run | None) -> None:
         for e in run.outputs.events
         if e.kind == "target_change"
     ]
+    texts.sort(key=lambda x: x[0])
     send_text(rec, "assembly/events", [a for a, _ in texts], [b for _, b in texts])
     probs = run.outputs.streams.get("intent/probs")
     if probs is not None and len(probs):

@@ -1,8 +1,9 @@
 """The co-manipulation study's layout: parking locations, the robot's workspace, the scenarios.
 
 Everything comes from the package's layout file ``layout.toml`` (beside this module) (we chose
-its coordinates: the study's text gives none). Frame: the UR5 base frame, x toward the human,
-y to the robot's left, z up (m); each position is the box centre.
+its coordinates: the study's text gives none). The scenarios are ours too, in the form issue #5
+records: the thesis's Tables 4.1 and 4.4 are not available to us. Frame: the UR5 base frame,
+x toward the human, y to the robot's left, z up (m); each position is the box centre.
 
 Training trials (Tr-S1..Tr-S16) start at S; the robot (unyielding) heads for ``robot`` while
 the human is shown ``human`` in order: the initial target, and perhaps a final one that

@@ -19,7 +19,14 @@ from replay import scenarios as registry
 from replay.log import EPOCH_NS, POSE_COLUMNS, POSE_UNITS, TWIST_COLUMNS, TWIST_UNITS, Event, Log, Stream
 from replay.pipelines.base import Context
 
-from .human import ComanipHuman, participant_params
+from .human import (
+    EXPOSURES_PER_TRIAL,
+    PARTNER_KNOBS,
+    ComanipHuman,
+    adaptation_state,
+    check_partner,
+    participant_params,
+)
 from .layout import Scenario, load_layout, scenario_for_trial
 from .world import (  # noqa: F401 - the world's names, re-exported
     AGREE_M,
@@ -61,10 +68,18 @@ def parse_condition(condition: str) -> tuple[str, str, dict[str, Any]]:
     return "testing", name.strip(), params
 
 
-def _setup(phase: str, scenario: Scenario, participant: int, seed: int):
+def _setup(
+    phase: str, scenario: Scenario, participant: int, seed: int, trial: int, partner: dict[str, float] | None
+):
+    """The world, the human (the cohort's participant, adapted by its earlier trials) and the
+    scenario description. Training and testing participants are different people (the study's
+    8 and 20): ``participant_params`` draws them from separate cohorts."""
     layout = load_layout()
     world = ComanipWorld(layout, scenario)
-    human = ComanipHuman(participant_params(participant, seed), layout.locations[phase])
+    params = participant_params(participant, seed, phase, partner)
+    # the person's k-th trial of the block: its earlier (sub-)tasks are its exposures
+    c = adaptation_state(EXPOSURES_PER_TRIAL[phase] * (max(1, trial) - 1), params.learn_rate)
+    human = ComanipHuman(params, layout.locations[phase], compensation=c)
     return world, human, layout.description(scenario)
 
 
@@ -73,9 +88,10 @@ def closed_loop_setup(metadata: dict, seed: int = 0) -> tuple[ComanipWorld, Coma
     trial: ``run_closed_loop(world, human, pipeline, scenario, rate_hz=125.0, seed=...,
     max_s=scenario["time_limit_s"] + 1, metadata=metadata)``.
 
-    The participant's parameters are drawn from the log's participant and its synthesis seed
-    (``metadata["seed"]``; ``seed`` when the metadata has none), so it is the same synthetic
-    person; the run's own noise comes from run_closed_loop's seed.
+    The participant's parameters are drawn from the log's participant, phase and synthesis seed
+    (``metadata["seed"]``; ``seed`` when the metadata has none) with the partner overrides of
+    ``metadata["partner"]``, so it is the same synthetic person; its adaptation state follows
+    the log's trial; the run's own noise comes from run_closed_loop's seed, mixed with the trial.
     """
     desc = metadata.get("scenario_description", {})
     sid = metadata.get("scenario_id") or desc.get("scenario_id")
@@ -88,7 +104,9 @@ def closed_loop_setup(metadata: dict, seed: int = 0) -> tuple[ComanipWorld, Coma
         phase, _, _ = parse_condition(str(metadata.get("condition", "")))
         scenario = scenario_for_trial(phase, int(metadata.get("trial", 1)))
     participant = int(metadata.get("participant", 1))
-    return _setup(scenario.phase, scenario, participant, int(metadata.get("seed", seed)))
+    trial = int(metadata.get("trial", 1))
+    partner = metadata.get("partner") or {}
+    return _setup(scenario.phase, scenario, participant, int(metadata.get("seed", seed)), trial, partner)
 
 
 def _log_id(participant: int, trial: int, phase: str, pipeline: str) -> str:
@@ -96,12 +114,25 @@ def _log_id(participant: int, trial: int, phase: str, pipeline: str) -> str:
     return f"comanip-p{participant:02d}-{tag}-t{trial:02d}"
 
 
-def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: str = "") -> Log:
+def synthesize(
+    participant: int = 1,
+    trial: int = 1,
+    seed: int = 0,
+    condition: str = "",
+    partner: dict[str, float] | None = None,
+) -> Log:
     """One trial as a log (see ``parse_condition`` for ``condition``; ``"plan"`` gives a testing
     trial's plan only, the start pose and the metadata ``closed_loop_setup`` needs).
 
+    ``partner``: multipliers of the person's population values (``PARTNER_KNOBS``: adaptation,
+    stiffness, reaction; 1.0 = default); a non-empty one is kept as ``metadata["partner"]``.
+
     Streams: ``human/wrench`` and ``robot/wrench`` at 1 kHz; at 125 Hz ``object/pose``,
     ``object/twist``, ``robot/cmd_twist``, ``robot/target`` (x y z, NaN without a target),
+    ``robot/active_wrench`` (the robot's own active wrench F_R as its controller commands it, the
+    attractive field and any extra damping, torques about the box centre from the robot
+    handle's lever arm; exact: a controller's value, not a measurement; ``robot/wrench`` is the
+    wrist sensor's reading),
     ``task/target`` and ``truth/pattern``. Ground-truth segments come from the latter.
     """
     from replay.pipelines import make_pipeline
@@ -109,7 +140,9 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
     plan = condition.strip() == "plan"
     phase, pipe_name, pipe_params = parse_condition("test:comanip-passive" if plan else condition)
     scenario = scenario_for_trial(phase, trial)
-    world, human, desc = _setup(phase, scenario, participant, seed)
+    knobs = check_partner(partner)
+    world, human, desc = _setup(phase, scenario, participant, seed, trial, knobs)
+    extra = {"partner": dict(knobs)} if knobs else {}
     pipeline = make_pipeline(pipe_name, **pipe_params)
     cond = "training" if phase == "training" else f"test:{pipe_name}"
     if plan:  # the testing trial's plan only: what a closed-loop comparison re-simulates from
@@ -123,6 +156,7 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
             "seed": seed,
             "human_model": human.params.to_json(),
             "scenario_description": desc,
+            **extra,
         }
         start = np.array([[*desc["start"], 0.0, 0.0, 0.0, 1.0]])
         pose = Stream("object/pose", np.array([EPOCH_NS]), start, POSE_COLUMNS, POSE_UNITS, "world")
@@ -140,7 +174,9 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
         "pipeline": pipe_name,
         "pipeline_params": dict(pipe_params),
         "human_model": human.params.to_json(),
+        "human_adaptation": human.compensation,
         "scenario_description": desc,
+        **extra,
     }
     ctx = Context(
         desc, meta, np.random.default_rng([seed, participant, trial, 0 if phase == "training" else 1]),
@@ -157,6 +193,8 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
     slow: dict[str, list] = {k: [] for k in ("object/pose", "object/twist", "task/target", "truth/pattern")}
     cmd_twist: list[np.ndarray] = []
     cmd_target: list[np.ndarray] = []
+    cmd_wrench: list[list[float]] = []
+    rx, ry, rz = world.lever_r
     while True:
         h, r = world.sense(state)
         obs = world.observation(state, h, r)
@@ -169,6 +207,8 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
         _, cmd = pipeline.step(state.t_ns, obs)
         cmd_twist.append(cmd.twist)
         cmd_target.append(cmd.target)
+        wx, wy = float(cmd.wrench[0]), float(cmd.wrench[1])
+        cmd_wrench.append([wx, wy, 0.0, -rz * wy, rz * wx, rx * wy - ry * wx])
         if world.done(state):
             break
         for j in range(sub):
@@ -187,6 +227,7 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
         Stream("robot/wrench", tf, np.array(fast_r), *COLUMNS["robot/wrench"]),
         Stream("robot/cmd_twist", ts, np.stack(cmd_twist), TWIST_COLUMNS, TWIST_UNITS, "world"),
         Stream("robot/target", ts, np.stack(cmd_target), ("x", "y", "z"), ("m",) * 3, "world"),
+        Stream("robot/active_wrench", ts, np.array(cmd_wrench), *COLUMNS["robot/wrench"]),
     ]
     streams += [Stream(k, ts, np.stack(v), *COLUMNS[k]) for k, v in slow.items()]
     truth = np.stack(slow["truth/pattern"])[:, 0]
@@ -202,4 +243,5 @@ SCENARIO = registry.Scenario(
     closed_loop_setup,
     rate_hz=CONTROL_HZ,
     max_s=MAX_S,
+    partner=dict(PARTNER_KNOBS),
 )

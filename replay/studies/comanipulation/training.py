@@ -21,8 +21,14 @@ def train_comanipulation(
 ) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
     """The co-manipulation classifiers: ``participants`` × ``trials`` synthetic training trials
     (Tr-S1…Tr-S16 in turn), their 0.16 s feature windows labelled by the ground truth, then the
-    Random Forest and the rules (the quick grid: one configuration each, three cross-validations;
-    ``replay train --grid full`` runs the study's whole grid on the same table)."""
+    Random Forest, the fitted rules and the thesis's rules (the quick grid: one configuration
+    each, three cross-validations; ``replay train --grid full`` runs the study's whole grid on the
+    same table), and a forest on the 15 force features (``force/``) for ``features=force``.
+
+    The training trials are synthesised by the same scenario, world and sensing as the test
+    trials (``robot/wrench`` is what the study's world writes in both; the robot of the training
+    trials is the study's Table 4.1 robot, which pushes toward its scenario's target), so the
+    classifier is trained on the sensor it meets in the test phase."""
     import json
 
     from replay import __version__
@@ -33,9 +39,16 @@ def train_comanipulation(
 
     paths = write_trials("comanipulation", participants, trials, out / "logs", "training")
     params = {
-        "comanip-ml": {"model": str((out / "models" / "rf.skops").resolve())},
-        "comanip-rb": {"rules": str((out / "models" / "rules.json").resolve())},
+        "comanip-ml": {
+            "model": str((out / "models" / "rf.skops").resolve()),
+            "model_force": str((out / "force" / "models" / "rf.skops").resolve()),
+        },
+        "comanip-rb": {
+            "rules": str((out / "models" / "rules.json").resolve()),
+            "rules_thesis": str((out / "models" / "rules-thesis.json").resolve()),
+        },
     }
+    made = ("models/rf.skops", "models/rules.json", "models/rules-thesis.json", "force/models/rf.skops")
     # what the models depend on: the trials' bytes, the code that trains, the package version
     key = {
         "data": file_digest(paths),
@@ -43,7 +56,7 @@ def train_comanipulation(
         "version": str(__version__),
     }
     kept = out / "trained.json"
-    if kept.is_file() and all((out / "models" / f).is_file() for f in ("rf.skops", "rules.json")):
+    if kept.is_file() and all((out / f).is_file() for f in made):
         try:
             before = json.loads(kept.read_text())
         except ValueError:
@@ -56,8 +69,14 @@ def train_comanipulation(
     with atomic_path(out / "features.parquet") as tmp:
         table.to_parquet(tmp, index=False)
     say = (lambda msg: print(msg, flush=True)) if progress else None
-    result = train_models(table, models=("rf", "rules"), grid="quick", out=out, progress=say)
+    fams = ("rf", "rules", "rules-thesis")
+    result = train_models(table, models=fams, grid="quick", out=out, progress=say)
+    # the 15-feature forest, for comanip-ml's features=force (the 30 -> 15 reduction deployed)
+    force = train_models(
+        table, models=("rf",), features="force", grid="quick", out=out / "force", progress=say
+    )
     best = {fam: info["accuracy"] for fam, info in result["summary"]["families"].items()}
+    best["rf-force"] = force["summary"]["families"]["rf"]["accuracy"]
     design = {
         "training": {
             "participants": participants,

@@ -1,20 +1,31 @@
 """The co-manipulation world (issue #5): the box, the sensors, the display, the ground truth.
 
-World. The box (30 x 25 x 10 cm) moves in the horizontal plane at a fixed height; the robot
-holds it rigidly through its F/T sensor, so the box moves with the commanded twist (the
-robot's admittance, ``replay.pipelines.admittance``, turns forces into that twist). The box's
-long side lies along x with the human's handle at +15 cm and the robot's at -15 cm, both
-5 cm above the centre; its orientation is held. ``WorldState`` is a value (a NamedTuple):
-copy it to branch a run.
+World. The box (30 x 25 x 10 cm, 2.5 kg) moves in the horizontal plane at a fixed height;
+the robot holds it rigidly through its wrist F/T sensor, so the box moves as the robot's
+velocity servo makes it: at each control tick (every 8 ms from the trial's start) the servo
+ramps the box's velocity linearly from where it is to the commanded twist over one control
+period (constant acceleration within the period; the robot's admittance,
+``replay.pipelines.admittance``, turns forces into that twist). The box's long side lies along
+x with the human's handle at +15 cm and the robot's at -15 cm, both 5 cm above the centre; its
+orientation is held. ``WorldState`` is a value (a NamedTuple): copy it to branch a run.
 
-Sensors (``observe``). ``human/wrench`` is the wrench the human applies at its handle and
-``robot/wrench`` the robot's active wrench F_R (the contract's definition), both in the world
-frame with torques about the box centre: ``tau = r x f`` with the handle's lever arm ``r``,
-plus the human's wrist yaw torque; each with a per-trial offset (after taring) and white
-noise (``FORCE_NOISE_N``, ``TORQUE_NOISE_NM``) from the run's generator. ``object/pose`` and
-``object/twist`` are exact (the robot's kinematics). ``task/target`` is the displayed target
-(x y z and its index in the sorted location names, -1 for none); ``truth/pattern`` the
-ground truth (index into PATTERNS, -1 before the human has a target).
+Sensors (``observe``), world frame, torques about the box centre, each with a per-trial
+offset (after taring) and white noise (``FORCE_NOISE_N``, ``TORQUE_NOISE_NM``) from the trial's
+generator:
+
+- ``human/wrench``: the handle sensor, the wrench the human applies (``tau = r x f`` with the
+  handle's lever arm ``r``, plus the human's wrist yaw torque);
+- ``robot/wrench``: the robot's wrist sensor, the wrench the box exerts on the robot through
+  the grasp. Newton for the box, ``m a = F_H + F_(robot on box)``, gives the reading
+  ``F_H - m a``: the human's push transmitted through the box less the box's inertia (the
+  robot's payload setting compensates the box's weight, so its z reads the human's lift
+  share). The box does not rotate, so the torque about its centre of the wrench on the robot
+  is the human's. The robot's own active force (its admittance's attractive field) is not a
+  force anyone measures: it is the pipeline's ``command/wrench``.
+
+``object/pose`` and ``object/twist`` are exact (the robot's kinematics). ``task/target`` is
+the displayed target (x y z and its index in the sorted location names, -1 for none);
+``truth/pattern`` the ground truth (index into PATTERNS, -1 before the human has a target).
 
 Display rules (``step``). A sub-task shows its targets in order; a target that is not the last
 vanishes when the box is within 10 cm of it (30 cm when the next one is an intermediate
@@ -128,16 +139,18 @@ class WorldState(NamedTuple):
     t_ns: int
     x: float
     y: float
-    vx: float  # the box's velocity: the last commanded twist
+    vx: float  # the box's velocity (m/s)
     vy: float
     fh: tuple[float, float, float, float]  # the human's fx fy fz (N) and wrist tz (N·m)
-    fr: tuple[float, float]  # the robot's F_R (N)
+    fr: tuple[float, float]  # the robot's active F_R as commanded (N; not sensed, kept for views)
     subtask: int
     shown: int  # index of the displayed target within the sub-task
     zone_since_ns: int  # when the box entered the final parking zone, -1 outside
     truth: int
     finished: bool
     events: tuple[Event, ...] = ()
+    ax: float = 0.0  # the box's acceleration over the current control period (m/s^2)
+    ay: float = 0.0
 
 
 class ComanipWorld:
@@ -166,11 +179,18 @@ class ComanipWorld:
         self.lever_h = (h, 0.0, lh)  # the handles relative to the centre (m, the box's yaw is 0)
         self.lever_r = (-h, 0.0, lh)
         self.z = layout.z_m
+        self.mass = layout.box_mass_kg
 
     # -- the protocol ---------------------------------------------------------------------
 
     def reset(self, ctx: Context) -> WorldState:
-        self.rng = ctx.rng
+        # this trial's own generator: the run's generator mixed with the trial and participant,
+        # so two trials of one scenario under one run seed (Ts trials t and t + 5) differ
+        meta = ctx.metadata or {}
+        base = int(ctx.rng.integers(2**62))
+        self.rng = np.random.default_rng(
+            [base, int(meta.get("trial", 0)), int(meta.get("participant", 0)), 3]
+        )
         sig = [FORCE_OFFSET_N] * 3 + [TORQUE_OFFSET_NM] * 3
         self.offset = (self.rng.standard_normal(12) * np.array(sig * 2)).tolist()
         self._sigma = np.array(([FORCE_NOISE_N] * 3 + [TORQUE_NOISE_NM] * 3) * 2)
@@ -205,15 +225,16 @@ class ComanipWorld:
             rz * fx - rx * fz + o[4] + w[4],
             rx * fy - ry * fx + tzw + o[5] + w[5],
         ]
-        gx, gy = s.fr
-        rx, ry, rz = self.lever_r
+        # the wrist sensor: the box on the robot, F_H - m a (weight compensated); torque about
+        # the centre equal to the human's (the box does not rotate)
+        m = self.mass
         robot = [
-            gx + o[6] + w[6],
-            gy + o[7] + w[7],
-            o[8] + w[8],
-            -rz * gy + o[9] + w[9],
-            rz * gx + o[10] + w[10],
-            rx * gy - ry * gx + o[11] + w[11],
+            fx - m * s.ax + o[6] + w[6],
+            fy - m * s.ay + o[7] + w[7],
+            fz + o[8] + w[8],
+            human[3] - o[3] - w[3] + o[9] + w[9],
+            human[4] - o[4] - w[4] + o[10] + w[10],
+            human[5] - o[5] - w[5] + o[11] + w[11],
         ]
         return human, robot
 
@@ -246,14 +267,19 @@ class ComanipWorld:
 
     def step(self, s: WorldState, command: Command, human: HumanAction, dt_ns: int) -> WorldState:
         tw, tg, wr = command.twist, command.target, command.wrench
-        vx, vy = float(tw[0]), float(tw[1])
         dt = dt_ns * 1e-9
+        vx, vy, ax, ay = s.vx, s.vy, s.ax, s.ay
+        period = CONTROL_DT_NS * 1e-9
+        if (s.t_ns - self.t0) % CONTROL_DT_NS == 0:  # a control tick: the servo's new ramp
+            ax, ay = (float(tw[0]) - vx) / period, (float(tw[1]) - vy) / period
+        x = s.x + vx * dt + 0.5 * ax * dt * dt
+        y = s.y + vy * dt + 0.5 * ay * dt * dt
+        vx, vy = vx + ax * dt, vy + ay * dt
         x0, x1, y0, y1 = self.limits
-        x, y = s.x + vx * dt, s.y + vy * dt
         if not x0 <= x <= x1:  # the robot stops at its workspace limit
-            x, vx = min(x1, max(x0, x)), 0.0
+            x, vx, ax = min(x1, max(x0, x)), 0.0, 0.0
         if not y0 <= y <= y1:
-            y, vy = min(y1, max(y0, y)), 0.0
+            y, vy, ay = min(y1, max(y0, y)), 0.0, 0.0
         t = s.t_ns + dt_ns
         if human.target >= 0:
             hx, hy = self.xyz[human.target][0], self.xyz[human.target][1]
@@ -295,7 +321,7 @@ class ComanipWorld:
                 events = events + (Event(t, "trial_end", {"reason": "time_limit"}),)
         return WorldState(
             t, x, y, vx, vy, (human.fx, human.fy, human.fz, human.tz), (float(wr[0]), float(wr[1])),
-            subtask, shown, since, truth, finished, events,
+            subtask, shown, since, truth, finished, events, ax, ay,
         )  # fmt: skip
 
     def done(self, state: WorldState) -> bool:

@@ -1,17 +1,24 @@
 """Co-transport (issue #8): a person guides a shared tray held by a compliant robot to targets.
 
-The world (tray, robot admittance/impedance, F/T sensor) is ``world``, the
-synthetic participant and a trial's plan ``human``. ``synthesize`` makes one
-demonstration (the robot in pure admittance: it complies with the person's intent) or a
-trial's plan; ``closed_loop_setup`` gives the world, person and task that re-simulate a log's
-trial with ``replay.engine.run_closed_loop`` at ``CONTROL_HZ`` for at most ``MAX_S``.
+The world (tray, robot admittance/impedance, F/T sensor) is ``world``, the synthetic participant
+and a trial's plan ``human``, the demonstrator ``teleop``. ``synthesize`` makes one
+demonstration (a teleoperator drives the robot with its own intent and a reaction time, and
+yields to the person's push) or a trial's plan; ``closed_loop_setup`` gives the world, person
+and task that re-simulate a log's trial with ``replay.engine.run_closed_loop`` at
+``CONTROL_HZ`` for at most ``MAX_S``.
 
-Demonstration streams: ``human/wrench`` at 1 kHz; ``robot/ee_pose``, ``robot/state`` (position
-and the 6-D rotation representation), ``truth/human_target`` and ``truth/target_index`` at
-100 Hz; with ``condition="demo:images"`` also ``camera/top``, a 24x24 top-down image at 15 Hz.
-The demonstration's loop is the closed loop's (the person decides at 50 Hz, the physics runs
-at 1 kHz) with no policy, and its run seed is ``run_seed(...)``: ``run_closed_loop`` with that
-seed and a pipeline that commands no target reproduces the demonstration.
+Demonstration streams: ``human/wrench`` (the person's wrench, the evaluation's truth) and
+``robot/wrench`` (the wrist F/T sensor, what a policy reads) at 1 kHz; ``robot/ee_pose``,
+``robot/state`` (position and the 6-D rotation representation), ``truth/human_target`` and
+``truth/target_index`` at 100 Hz; with ``condition="demo:images"`` also ``camera/top``, a 24x24
+top-down image at 15 Hz. The demonstration's loop is the closed loop's (the person decides at
+50 Hz, the physics runs at 1 kHz) with the teleoperator as the controller, and its run seed is
+``run_seed(...)``: ``run_closed_loop`` with that seed and the ``ct-teleop`` pipeline at the
+demonstration's ``metadata["demonstrator"]`` settings reproduces the demonstration.
+
+``partner`` (a dict of ``human.PARTNER_KNOBS`` multipliers) scales the simulated person for a
+sensitivity grid; a non-empty one is stored as ``metadata["partner"]`` and read back by
+``closed_loop_setup``.
 """
 
 from __future__ import annotations
@@ -20,16 +27,19 @@ import numpy as np
 
 from replay import scenarios as registry
 from replay.log import Event, Log, Stream
-from replay.pipelines.base import Command, Context
+from replay.pipelines.base import Context, Intent
 
 from .human import (  # noqa: F401 - re-exported
+    PARTNER_KNOBS,
     STYLES,
     CotransportHuman,
     HumanParams,
     TrialPlan,
+    check_partner,
     participant_params,
     plan_trial,
 )
+from .teleop import LATENCY_S, Teleoperator
 from .world import (  # noqa: F401 - the world's names, re-exported
     CAMERA_HZ,
     COLUMNS,
@@ -59,12 +69,24 @@ def run_seed(participant: int, trial: int, seed: int) -> int:
     return (seed * 1000 + participant) * 100_000 + trial
 
 
-def metadata(participant: int, trial: int, seed: int, condition: str) -> dict:
+def demonstrator(participant: int, trial: int, seed: int) -> dict[str, float]:
+    """The teleoperator's settings of a demonstration: its reaction time drawn per trial."""
+    rng = np.random.default_rng([seed, participant, trial, 0x7E1E])
+    return {"latency_s": float(rng.uniform(*LATENCY_S))}
+
+
+def metadata(
+    participant: int, trial: int, seed: int, condition: str, partner: dict[str, float] | None = None
+) -> dict:
     """A trial's metadata (the log contract's keys, plus the person's parameters, the plan and
-    the task description with targets and start in m, world frame)."""
-    params = participant_params(participant, seed)
+    the task description with targets and start in m, world frame; ``partner`` when set)."""
+    partner = check_partner(partner)
+    params = participant_params(participant, seed, partner)
     plan = plan_trial(params, participant, trial, seed)
-    return {
+    extra: dict = {"partner": partner} if partner else {}
+    if condition.startswith("demo"):
+        extra["demonstrator"] = demonstrator(participant, trial, seed)
+    return extra | {
         "log_id": f"cotransport-p{participant:02d}-t{trial:03d}",
         "scenario": "cotransport",
         "participant": participant,
@@ -91,7 +113,7 @@ def closed_loop_setup(metadata: dict, seed: int = 0) -> tuple[CotransportWorld, 
     p = int(metadata.get("participant", 1))
     trial = int(metadata.get("trial", 1))
     s = int(metadata.get("seed", seed))
-    params = participant_params(p, s)
+    params = participant_params(p, s, metadata.get("partner") or {})
     plan = plan_trial(params, p, trial, s)
     task = {
         "targets": [[x, y, Z_HOLD_M] for x, y, _ in plan.targets],
@@ -132,12 +154,20 @@ def render_top(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, targets: np.ndarra
     return np.maximum(tray, spots[None, :])
 
 
-def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: str = "") -> Log:
-    """One co-transport trial as a log (``condition``: "" or "demo", "demo:images", "plan")."""
+def synthesize(
+    participant: int = 1,
+    trial: int = 1,
+    seed: int = 0,
+    condition: str = "",
+    partner: dict[str, float] | None = None,
+) -> Log:
+    """One co-transport trial as a log (``condition``: "" or "demo", "demo:images", "plan";
+    ``partner``: knob multipliers of the simulated person, see ``PARTNER_KNOBS``)."""
     cond = condition.strip()
     if cond not in CONDITIONS:
         raise ValueError(f"unknown cotransport condition {condition!r}; known: demo, demo:images, plan")
-    meta = metadata(participant, trial, seed, cond)
+    meta = metadata(participant, trial, seed, cond or "demo", partner)
+    meta["condition"] = cond
     if cond == "plan":
         return plan_log(meta)
     world, human, task = closed_loop_setup(meta, seed)
@@ -145,28 +175,32 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
     ctx = Context(task, meta, np.random.default_rng(run_seed(participant, trial, seed)), dt)
     state = world.reset(ctx)
     human.reset(ctx)
-    no_target = Command()
+    teleop = Teleoperator(**meta["demonstrator"])
+    teleop.reset(ctx)
     s0 = state
-    rows: list[tuple] = [(*s0.wrench, s0.x, s0.y, s0.z, s0.yaw, float(s0.index))]
+    rows: list[tuple] = [(*s0.wrench, *s0.ft, s0.x, s0.y, s0.z, s0.yaw, float(s0.index))]
     while True:
-        action = human.act(state.t_ns, world.observe(state))
+        obs = world.observe(state)
+        action = human.act(state.t_ns, obs)
         if world.done(state):
             break
-        state = world.advance(state, no_target, action, dt, rows)
+        command = teleop.command(state.t_ns, obs, Intent())
+        state = world.advance(state, command, action, dt, rows)
     a = np.array(rows)
     n = len(a)
     t_fast = s0.t_ns + np.arange(n, dtype=np.int64) * PHYSICS_DT_NS
     slow = np.arange(0, n, int(round(PHYSICS_HZ / STATE_HZ)))
-    x, y, z, yaw = a[slow, 6], a[slow, 7], a[slow, 8], a[slow, 9]
+    x, y, z, yaw = a[slow, 12], a[slow, 13], a[slow, 14], a[slow, 15]
     c, s = np.cos(yaw), np.sin(yaw)
     zeros = np.zeros_like(x)
     pose = np.column_stack([x, y, z, zeros, zeros, np.sin(0.5 * yaw), np.cos(0.5 * yaw)])
     rot = np.column_stack([x, y, z, c, s, zeros, -s, c, zeros])
-    idx = a[slow, 10].astype(int)
+    idx = a[slow, 16].astype(int)
     targets = np.array(task["targets"])
     t_slow = t_fast[slow]
     streams = [
         Stream("human/wrench", t_fast, a[:, :6], *COLUMNS["human/wrench"]),
+        Stream("robot/wrench", t_fast, a[:, 6:12], *COLUMNS["robot/wrench"]),
         Stream("robot/ee_pose", t_slow, pose, *COLUMNS["robot/ee_pose"]),
         Stream("robot/state", t_slow, rot, *COLUMNS["robot/state"]),
         Stream("truth/human_target", t_slow, targets[idx], *COLUMNS["truth/human_target"]),
@@ -177,7 +211,7 @@ def synthesize(participant: int = 1, trial: int = 1, seed: int = 0, condition: s
         k = np.arange(int(span * CAMERA_HZ // 1e9) + 1)
         t_cam = s0.t_ns + np.round(k * (1e9 / CAMERA_HZ)).astype(np.int64)
         row = (t_cam - s0.t_ns) // PHYSICS_DT_NS  # the latest 1 kHz state at each frame
-        img = render_top(a[row, 6], a[row, 7], a[row, 9], targets[:, :2])
+        img = render_top(a[row, 12], a[row, 13], a[row, 15], targets[:, :2])
         cols = tuple(f"px[{i}]" for i in range(IMAGE_SIZE * IMAGE_SIZE))
         streams.append(Stream("camera/top", t_cam, img, cols, ("1",) * len(cols), "camera_top"))
     return Log.from_streams(streams, world.events(state), metadata=meta)
@@ -202,4 +236,5 @@ SCENARIO = registry.Scenario(
     closed_loop_setup,
     rate_hz=CONTROL_HZ,
     max_s=MAX_S,
+    partner=dict(PARTNER_KNOBS),
 )

@@ -2,9 +2,10 @@
 
 ``train_cotransport(out, participants, trials, progress)`` (a ``replay.study.TrainingStep``):
 
-1. synthesises ``participants`` × ``trials`` demonstrations (condition ``demo``: the robot
-   complies by pure admittance) into ``out/logs``; each log's ``split`` metadata (every trial
-   with ``trial % 5 == 0`` is ``test``) divides them 8:2 per participant;
+1. synthesises ``participants`` × ``trials`` demonstrations (condition ``demo``: a teleoperator
+   with its own plan and reaction time drives the robot, ``teleop``) into ``out/logs``; each
+   log's ``split`` metadata (every trial with ``trial % 5 == 0`` is ``test``) divides them 8:2
+   per participant;
 2. trains ACT, ACT_force and AFC on the train split with the same seed and the same number of
    steps (``PRESET_STEPS``, chosen so that the three trainings together stay within the
    issue's 30 minutes on two cores) into ``out/models/<model>.pt``;
@@ -12,8 +13,11 @@
    ``act-force``, ``afc``) at 50 Hz and pools the instantaneous position errors
    (``replay.metrics.cotransport.position_errors``) over the test demonstrations: their mean,
    standard deviation and range, and the mean over demonstrations of the cumulative-error
-   slope; beside them the study's instantaneous errors and a "hold current position" row
-   (target = where the grasp point is now), the constant predictor a policy has to beat;
+   slope; beside them the study's instantaneous errors, AFC with temporal ensembling
+   (``afc-ens``), and two baselines with no training: a "hold current position" row (the
+   constant chunk on the policies' cadence) and the known-admittance predictor
+   (``ct-admittance``: the earlier demonstrator's admittance applied to the filtered wrist
+   force, on the same cadence), the predictors a policy has to beat;
 4. writes ``out/openloop.md`` and ``out/openloop.json`` (the report's "Open loop on the held-out
    demonstrations" section) and returns the models' paths as pipeline parameters.
 
@@ -53,6 +57,11 @@ MODELS: dict[str, tuple[str, str, float]] = {
     "afc": ("afc", "AFC", 0.0103),
 }
 HOLD = "hold the position at each re-plan"
+#: further open-loop rows: pipeline -> (label, the model it runs: a MODELS pipeline or "" for none)
+EXTRA: dict[str, tuple[str, str]] = {
+    "afc-ens": ("AFC, temporal ensembling", "afc"),
+    "ct-admittance": ("known admittance (no training)", ""),
+}
 STUDY_SOURCE = "the force-aware action-chunking study's open-loop evaluation (held-out demonstrations)"
 
 
@@ -128,7 +137,10 @@ def evaluate_open_loop(
     from replay.pipelines import make_pipeline
     from replay.readers import open_log
 
-    errors: dict[str, list[np.ndarray]] = {name: [] for name in [*models, HOLD]}
+    extra = {
+        name: ({"model": models[m]} if m else {}) for name, (_, m) in EXTRA.items() if not m or m in models
+    }
+    errors: dict[str, list[np.ndarray]] = {name: [] for name in [*models, *extra, HOLD]}
     demos = []
     for path in test_logs:
         log = path if isinstance(path, Log) else open_log(path)
@@ -143,6 +155,11 @@ def evaluate_open_loop(
                 h = hold_errors(run)
                 errors[HOLD].append(h)
                 row[HOLD] = float(h.mean()) if len(h) else float("nan")
+        for name, params in extra.items():
+            run = run_open_loop(log, make_pipeline(name, **params), rate_hz=CONTROL_HZ, seed=SEED)
+            e = _errors(run)
+            errors[name].append(e)
+            row[name] = float(e.mean()) if len(e) else float("nan")
         demos.append(row)
         _say(
             progress,
@@ -180,12 +197,21 @@ def hold_sentence(pooled: dict[str, dict[str, float]]) -> str:
     if not np.isfinite(hold):
         return ""
     beat = [label for name, (_, label, _) in MODELS.items() if pooled[name]["error_mean"] < hold]
+    adm = pooled.get("ct-admittance", {}).get("error_mean", float("nan"))
+    beat_adm = [label for name, (_, label, _) in MODELS.items() if pooled[name]["error_mean"] < adm]
+    tail = (
+        f" The known-admittance predictor errs {adm:.4f} m: "
+        + (f"{', '.join(beat_adm)} beat it." if beat_adm else "none of the three models beats it.")
+        if np.isfinite(adm)
+        else ""
+    )
     return (
         "The constant predictor holds the position it sees at each re-plan for the executed frames, on "
         "the policies' own cadence (predict, execute 10, re-plan): it errs by how far the grasp point "
         "moves in up to 10 ticks, and a policy that knows where the person is heading beats it (the "
         "study reported no such row): "
         + (f"{', '.join(beat)} beat it." if beat else "none of the three models beats it here.")
+        + tail
     )
 
 
@@ -219,6 +245,13 @@ def markdown(result: dict[str, Any]) -> str:
             f"| {label} | {name} | {mm(s['error_mean'])} | {mm(s['error_sd'])} | {mm(s['error_range'])} "
             f"| {mm(s['slope'])} | {s['steps']} | {published:.4f} |"
         )
+    for name, (label, _) in EXTRA.items():
+        if name in pooled:
+            s = pooled[name]
+            lines.append(
+                f"| {label} | {name} | {mm(s['error_mean'])} | {mm(s['error_sd'])} | {mm(s['error_range'])} "
+                f"| {mm(s['slope'])} | {s['steps']} | - |"
+            )
     s = pooled[HOLD]
     lines.append(
         f"| {HOLD} (reference) | - | {mm(s['error_mean'])} | {mm(s['error_sd'])} | {mm(s['error_range'])} "
@@ -320,7 +353,8 @@ def train_cotransport(
     text = json.dumps(result, indent=2, sort_keys=True, default=float) + "\n"
     write_text_atomic(out / "openloop.json", text)
     write_text_atomic(out / "openloop.md", markdown(result))
-    params = {name: {"model": path} for name, path in models.items()}
+    params: dict[str, dict[str, Any]] = {name: {"model": path} for name, path in models.items()}
+    params["afc-ens"] = {"model": models["afc"]}
     design = {
         "training": training,
         "open_loop": {

@@ -12,8 +12,9 @@ active chunk, 50 positions × x y z in m, world frame, row-major):
   ``FORCE_SCALE`` m per N, at each re-plan.
 - ``cotransport/force/predicted/<fx|fy|fz>`` and ``cotransport/force/measured/<fx|fy|fz>``:
   ``Scalars`` on the control ticks, the force the active chunk predicted for the next frame
-  (row j of the chunk, j ticks after its re-plan) and the measured ``human/wrench`` at that
-  next frame, so the prediction can be read against what came.
+  (row j of the chunk, j ticks after its re-plan) and the measured ``robot/wrench`` (the wrist
+  sensor the policy reads and predicts; ``human/wrench`` for a log without one) at that next
+  frame, so the prediction can be read against what came.
 
 The person's force itself is the generic ``world/human/wrench`` arrow, drawn at the grasp
 (``robot/ee_pose``) when the log has neither a hand nor an object pose.
@@ -108,7 +109,7 @@ def send_cotransport(rec: rr.RecordingStream, log: Log, run: Run | None) -> None
     rows = np.flatnonzero(ok)
     predicted = forces[rows, since[rows], :3]
     _send_scalars(rec, PREDICTED, plan.t_ns[rows], predicted)
-    wrench = log.streams.get("human/wrench")
+    wrench = log.streams.get("robot/wrench") or log.streams.get("human/wrench")
     if wrench is not None and len(wrench):
         dt = int(np.median(np.diff(plan.t_ns))) if len(plan) > 1 else 0
         _send_scalars(rec, MEASURED, plan.t_ns[rows], _held(wrench, plan.t_ns[rows] + dt, 3))

@@ -18,12 +18,19 @@ torque: the robot subtracts the lever-arm moment of the person's force from the 
 torque (it knows the tray's length), so a sideways push translates the tray instead of swinging
 it about the gripper. The dynamics use the true wrench; sensor noise is a measurement effect.
 
-Sensor: ``human/wrench`` is the person's wrench on the tray as the robot's wrist F/T sensor
-reads it (world frame, torques about the grasp point: ``tau = r x F + tau_w`` with
-``r = GRIP_M (cos yaw, sin yaw, 0)``; the tray's weight tared out), plus white noise
-(``FORCE_NOISE_N``, ``TORQUE_NOISE_NM``). A sample is stamped at the end of the millisecond
-whose force it reads, so the sample at a tick reads the force that led to the pose there.
-``WorldState`` is a value (a NamedTuple): copy it to branch a run.
+Sensing. ``robot/wrench`` is what the robot's wrist F/T sensor, between the gripper and the
+tray, measures: the wrench the tray exerts on the gripper, i.e. the person's wrench carried
+through the tray minus the tray's own inertia (``F_s = F_h - m_tray a``; torques about the grasp
+point, ``tau_s = r x F_h + tau_w - r_c x m_tray a - I_tray alpha`` with the tray's centre
+``r_c`` half-way along it), the tray's weight tared out, plus a per-trial offset (a tare is
+never exact; ``SENSOR_OFFSET_N``, ``SENSOR_OFFSET_NM``, drawn at reset) and white noise
+(``FORCE_NOISE_N``, ``TORQUE_NOISE_NM``). It is the only force a policy reads, in training
+and in test. ``human/wrench`` is the person's own wrench on the tray (world frame, torques
+about the grasp point, ``tau = r x F + tau_w`` with ``r = GRIP_M (cos yaw, sin yaw, 0)``),
+with the same white noise: the evaluation's ground truth (human force, the collaborative
+ratio), as a handle sensor would give it, and never a policy input. A sample is stamped at the
+end of the millisecond whose force it reads, so the sample at a tick reads the force that led to
+the pose there. ``WorldState`` is a value (a NamedTuple): copy it to branch a run.
 """
 
 from __future__ import annotations
@@ -52,14 +59,22 @@ B_ADM = 25.0  # N·s/m, admittance damping (target NaN)
 K_IMP, B_IMP = 300.0, 40.0  # N/m and N·s/m: impedance around a finite target
 K_Z, B_Z = 10000.0, 450.0  # N/m and N·s/m: the height spring (about critically damped)
 I_YAW, B_YAW = 0.5, 3.0  # kg·m² and N·m·s/rad: the heading's admittance
-FORCE_NOISE_N = 0.15  # F/T sensor noise std (N)
+FORCE_NOISE_N = 0.15  # F/T sensor noise std (N); assumed, of the order of a 6-axis sensor's resolution
 TORQUE_NOISE_NM = 0.01  # (N·m)
-_BLOCK = 4096  # rows of normal draws fetched at a time (10 per millisecond)
+SENSOR_OFFSET_N = 0.5  # N: the wrist sensor's residual offset after taring, uniform +-, per trial (assumed)
+SENSOR_OFFSET_NM = 0.05  # N·m: the same for its torques (assumed)
+I_TRAY = TRAY_KG * GRIP_M**2 / 3.0  # kg·m²: a uniform 1 m bar about its end
+#: s: the person's commanded planar force reaches the hand through muscle activation, a first-order
+#: lag (activation time constants of tens of ms, Zajac 1989): a re-plan changes the force smoothly
+TAU_MUSCLE_S = 0.04
+_N = 16  # normal draws per millisecond: 4 tremor, 6 + 6 sensor noise
+_BLOCK = 4096  # rows of normal draws fetched at a time
 
 STATE_COLUMNS = ("x", "y", "z", "r11", "r21", "r31", "r12", "r22", "r32")
 STATE_UNITS = ("m", "m", "m") + ("1",) * 6
 COLUMNS = {
     "human/wrench": (WRENCH_COLUMNS, WRENCH_UNITS, "world"),
+    "robot/wrench": (WRENCH_COLUMNS, WRENCH_UNITS, "world"),
     "robot/ee_pose": (POSE_COLUMNS, POSE_UNITS, "world"),
     "robot/state": (STATE_COLUMNS, STATE_UNITS, "world"),
     "truth/human_target": (("x", "y", "z"), ("m", "m", "m"), "world"),
@@ -81,7 +96,9 @@ class WorldState(NamedTuple):
     vz: float
     wz: float
     tremor: tuple[float, float, float, float]  # the person's AR(1) tremor: fx fy fz (N), tz (N·m)
-    wrench: tuple[float, ...]  # the latest sensor sample (stamped t_ns)
+    drive: tuple[float, float]  # the person's planar force after muscle activation (N)
+    wrench: tuple[float, ...]  # the person's wrench, latest sample (stamped t_ns)
+    ft: tuple[float, ...]  # the wrist F/T sensor's latest sample (stamped t_ns)
     index: int  # the person's current target
     tx: float
     ty: float
@@ -115,35 +132,43 @@ class CotransportWorld:
         r = self.plan.reaches[0]
         first = r.decoy if r.decoy >= 0 else r.goal
         tx, ty, _ = self.plan.targets[first]
+        self.offset = tuple(
+            float(v)
+            for v in self.rng.uniform(-1.0, 1.0, 6) * ([SENSOR_OFFSET_N] * 3 + [SENSOR_OFFSET_NM] * 3)
+        )
         n = self._normals()
         zero = (
             n[4] * FORCE_NOISE_N, n[5] * FORCE_NOISE_N, n[6] * FORCE_NOISE_N,
             n[7] * TORQUE_NOISE_NM, n[8] * TORQUE_NOISE_NM, n[9] * TORQUE_NOISE_NM,
         )  # fmt: skip
+        ft = tuple(
+            o + n[10 + i] * (FORCE_NOISE_N if i < 3 else TORQUE_NOISE_NM) for i, o in enumerate(self.offset)
+        )
         events = (Event(self.t0, "trial_start", {"targets": len(self.plan.targets)}),)
         return WorldState(
-            self.t0, sx, sy, Z_HOLD_M, syaw, 0.0, 0.0, 0.0, 0.0, (0.0,) * 4, zero, first, tx, ty,
-            events, False,
+            self.t0, sx, sy, Z_HOLD_M, syaw, 0.0, 0.0, 0.0, 0.0, (0.0,) * 4, (0.0, 0.0), zero, ft, first,
+            tx, ty, events, False,
         )  # fmt: skip
 
     def _normals(self) -> list[float]:
-        if self._k + 10 > len(self._w):
-            self._w, self._k = self.rng.standard_normal(10 * _BLOCK).tolist(), 0
+        if self._k + _N > len(self._w):
+            self._w, self._k = self.rng.standard_normal(_N * _BLOCK).tolist(), 0
         k = self._k
-        self._k = k + 10
-        return self._w[k : k + 10]
+        self._k = k + _N
+        return self._w[k : k + _N]
 
     def observe(self, s: WorldState) -> Observation:
         row = np.array(
-            [*s.wrench, *pose_row(s.x, s.y, s.z, s.yaw), *state_row(s.x, s.y, s.z, s.yaw),
+            [*s.wrench, *s.ft, *pose_row(s.x, s.y, s.z, s.yaw), *state_row(s.x, s.y, s.z, s.yaw),
              s.tx, s.ty, Z_HOLD_M, float(s.index)]
         )  # fmt: skip
         values = {
             "human/wrench": row[0:6],
-            "robot/ee_pose": row[6:13],
-            "robot/state": row[13:22],
-            "truth/human_target": row[22:25],
-            "truth/target_index": row[25:26],
+            "robot/wrench": row[6:12],
+            "robot/ee_pose": row[12:19],
+            "robot/state": row[19:28],
+            "truth/human_target": row[28:31],
+            "truth/target_index": row[31:32],
         }
         return Observation(s.t_ns, values, dict.fromkeys(values, s.t_ns))
 
@@ -153,8 +178,9 @@ class CotransportWorld:
     def advance(
         self, s: WorldState, command: Command, human: HumanAction, dt_ns: int, sink: list | None = None
     ) -> WorldState:
-        """``step``; with a ``sink``, one row per millisecond is appended to it: the sensor
-        sample (6), x y z yaw, the target index, stamped at the end of that millisecond."""
+        """``step``; with a ``sink``, one row per millisecond is appended to it: the person's
+        wrench (6), the wrist sensor's (6), x y z yaw, the target index, stamped at the end of
+        that millisecond."""
         if s.finished:
             return s._replace(t_ns=s.t_ns + dt_ns)
         n = max(1, int(round(dt_ns / PHYSICS_DT_NS)))
@@ -170,32 +196,35 @@ class CotransportWorld:
         a_tr = math.exp(-h / p.tremor_tau_s)
         c_tr = math.sqrt(1.0 - a_tr * a_tr)
         sn, sz, st = c_tr * p.tremor_n, 0.5 * c_tr * p.tremor_n, c_tr * p.wrist_tremor_nm
-        bx, by, ba = human.base
-        parts = human.parts
+        t0, dur, cf = human.t0_ns, human.dur_s, human.coef
         x, y, z, yaw, vx, vy, vz, wz = s.x, s.y, s.z, s.yaw, s.vx, s.vy, s.vz, s.wz
         nx, ny, nz, nt = s.tremor
+        mx, my = s.drive
+        a_m = math.exp(-h / TAU_MUSCLE_S)
         t = s.t_ns
         idx = float(human.index)
-        reading = s.wrench
+        reading, ft = s.wrench, s.ft
+        ox, oy, oz, otx, oty, otz = self.offset
+        hc = 0.5 * GRIP_M  # the tray's centre along it
         for _ in range(n):
-            xd, yd, ad, vxd, vyd, wd = bx, by, ba, 0.0, 0.0, 0.0
-            for t0, dur, dx, dy, da in parts:  # the desired point: minimum-jerk parts superposed
-                tau = (t - t0) * 1e-9 / dur
-                if tau <= 0.0:
-                    continue
-                if tau >= 1.0:
-                    xd, yd, ad = xd + dx, yd + dy, ad + da
-                    continue
-                q = tau * tau
-                sj = q * tau * (10.0 - 15.0 * tau + 6.0 * q)
-                sd = 30.0 * q * (1.0 - tau) * (1.0 - tau) / dur
-                xd, yd, ad = xd + dx * sj, yd + dy * sj, ad + da * sj
-                vxd, vyd, wd = vxd + dx * sd, vyd + dy * sd, wd + da * sd
+            # the desired point: the person's current plan (a quintic per axis), at rest after it
+            u = min(max((t - t0) * 1e-9, 0.0), dur)
+            xd = cf[0] + u * (cf[3] + u * (cf[6] + u * (cf[9] + u * (cf[12] + u * cf[15]))))
+            yd = cf[1] + u * (cf[4] + u * (cf[7] + u * (cf[10] + u * (cf[13] + u * cf[16]))))
+            ad = cf[2] + u * (cf[5] + u * (cf[8] + u * (cf[11] + u * (cf[14] + u * cf[17]))))
+            if u < dur:
+                vxd = cf[3] + u * (2 * cf[6] + u * (3 * cf[9] + u * (4 * cf[12] + u * 5 * cf[15])))
+                vyd = cf[4] + u * (2 * cf[7] + u * (3 * cf[10] + u * (4 * cf[13] + u * 5 * cf[16])))
+                wd = cf[5] + u * (2 * cf[8] + u * (3 * cf[11] + u * (4 * cf[14] + u * 5 * cf[17])))
+            else:
+                vxd = vyd = wd = 0.0
             fx = bff * vxd + kh * (xd - x) + dh * (vxd - vx)
             fy = bff * vyd + kh * (yd - y) + dh * (vyd - vy)
             f = math.hypot(fx, fy)
             if f > fmax:
                 fx, fy = fx * fmax / f, fy * fmax / f
+            mx, my = a_m * mx + (1.0 - a_m) * fx, a_m * my + (1.0 - a_m) * fy
+            fx, fy = mx, my
             w = self._normals()
             nx, ny = a_tr * nx + sn * w[0], a_tr * ny + sn * w[1]
             nz, nt = a_tr * nz + sz * w[2], a_tr * nt + st * w[3]
@@ -203,19 +232,31 @@ class CotransportWorld:
             tw = p.wrist_k * (ad - yaw) + p.wrist_d * (wd - wz) + nt
             c, si = math.cos(yaw), math.sin(yaw)
             lx, ly = GRIP_M * c, GRIP_M * si
-            vx += h * (fx - b * vx - k_imp * (x - rx)) / M_KG
-            vy += h * (fy - b * vy - k_imp * (y - ry)) / M_KG
-            vz += h * (fz - B_Z * vz - K_Z * (z - Z_HOLD_M)) / M_KG
-            wz += h * (tw - B_YAW * wz) / I_YAW
+            ax = (fx - b * vx - k_imp * (x - rx)) / M_KG
+            ay = (fy - b * vy - k_imp * (y - ry)) / M_KG
+            az = (fz - B_Z * vz - K_Z * (z - Z_HOLD_M)) / M_KG
+            alpha = (tw - B_YAW * wz) / I_YAW
+            vx, vy, vz, wz = vx + h * ax, vy + h * ay, vz + h * az, wz + h * alpha
             x, y, z, yaw = x + h * vx, y + h * vy, z + h * vz, yaw + h * wz
             t += sub_ns
+            tzh = lx * fy - ly * fx + tw
             reading = (
                 fx + FORCE_NOISE_N * w[4], fy + FORCE_NOISE_N * w[5], fz + FORCE_NOISE_N * w[6],
                 ly * fz + TORQUE_NOISE_NM * w[7], -lx * fz + TORQUE_NOISE_NM * w[8],
-                lx * fy - ly * fx + tw + TORQUE_NOISE_NM * w[9],
+                tzh + TORQUE_NOISE_NM * w[9],
+            )  # fmt: skip
+            # the wrist sensor: the person's wrench through the tray less the tray's inertia
+            gx, gy, gz = fx - TRAY_KG * ax, fy - TRAY_KG * ay, fz - TRAY_KG * az
+            ft = (
+                gx + ox + FORCE_NOISE_N * w[10], gy + oy + FORCE_NOISE_N * w[11],
+                gz + oz + FORCE_NOISE_N * w[12],
+                ly * fz - hc * si * TRAY_KG * az + otx + TORQUE_NOISE_NM * w[13],
+                -lx * fz + hc * c * TRAY_KG * az + oty + TORQUE_NOISE_NM * w[14],
+                tzh - hc * (c * TRAY_KG * ay - si * TRAY_KG * ax) - I_TRAY * alpha + otz
+                + TORQUE_NOISE_NM * w[15],
             )  # fmt: skip
             if sink is not None:
-                sink.append((*reading, x, y, z, yaw, idx))
+                sink.append((*reading, *ft, x, y, z, yaw, idx))
         events = s.events + human.events
         finished = False
         if human.done:
@@ -223,7 +264,7 @@ class CotransportWorld:
         elif t - self.t0 >= self.max_ns:
             events, finished = events + (Event(t, "trial_end", {"reason": "time_limit"}),), True
         return WorldState(
-            t, x, y, z, yaw, vx, vy, vz, wz, (nx, ny, nz, nt), reading, human.index, human.tx,
+            t, x, y, z, yaw, vx, vy, vz, wz, (nx, ny, nz, nt), (mx, my), reading, ft, human.index, human.tx,
             human.ty, events, finished,
         )  # fmt: skip
 

@@ -47,7 +47,9 @@ def _stimuli(n_logs: int, steps: int, dt_ms: float) -> np.ndarray:
             s = log[f"objects/{k}/pose"]
             pos = s.values[np.clip(np.searchsorted(s.t_ns, t, side="right") - 1, 0, None), :3]
             present[:, j] = np.linalg.norm(pos - homes[j], axis=1) < PRESENT_M
-        out[:, 0, i] = dnf.hand_stimulus(hand, float(homes[:, 0].mean()), float(homes[:, 2].mean()))
+        out[:, 0, i] = dnf.hand_stimulus(
+            hand, float(homes[:, 0].mean()), float(homes[:, 2].mean()), params.hand_sigma, params
+        )
         out[:, 1, i] = dnf.object_stimulus(present, slots, params)
     return out
 

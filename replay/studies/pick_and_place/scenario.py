@@ -14,7 +14,8 @@ coming within ``GRASP_RADIUS`` of it while going for it; it holds still for its 
 carries, and places (one agent at the container at a time; the other waits, which is idle time).
 
 Streams: ``hand/pose``, ``robot/ee_pose``, ``robot/joints``, ``robot/gripper`` (1 holding),
-``objects/<id>/pose``, ``container/busy``, and the truth: ``truth/human_target`` and
+``objects/<id>/pose``, ``objects/taken`` (one column per object: 1 once an agent grasped it),
+``container/busy``, and the truth: ``truth/human_target`` and
 ``truth/robot_target`` (object index, −1 none), ``truth/human_phase`` and ``truth/robot_phase``
 (index into ``PHASES``). Events: ``trial_start``, ``target`` (the person's choice),
 ``change_of_mind``, ``grasp`` and ``place`` (with ``by`` and ``object``), ``trial_end``.
@@ -26,7 +27,7 @@ re-simulates a log's participant and trial against another pipeline.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -34,7 +35,7 @@ from replay import scenarios as registry
 from replay.log import EPOCH_NS, POSE_COLUMNS, POSE_UNITS, Event, Log
 from replay.pipelines.base import Command, Context, Observation
 
-from .human import PHASES, HandAction, PickAndPlaceHuman
+from .human import PARTNER_KNOBS, PHASES, HandAction, PickAndPlaceHuman, check_partner
 
 OBJECTS = {"A": (0.0, -0.125, 0.05), "B": (0.0, 0.0, 0.05), "C": (0.0, 0.125, 0.05)}
 CONTAINER = (0.0, 0.35, 0.08)
@@ -94,6 +95,7 @@ class PickAndPlaceWorld:
         **{f"objects/{k}/pose": (POSE_COLUMNS, POSE_UNITS, "world") for k in OBJECTS},
         "robot/gripper": (("closed",), ("1",)),
         "container/busy": (("busy",), ("1",)),
+        "objects/taken": (tuple(sorted(OBJECTS)), ("1",) * len(OBJECTS)),
         "truth/human_target": (("index",),),
         "truth/robot_target": (("index",),),
         "truth/human_phase": (("index",),),
@@ -141,6 +143,7 @@ class PickAndPlaceWorld:
             "robot/ee_pose": np.array([*state.ee, *quat]),
             "robot/gripper": np.array([1.0 if holding else 0.0]),
             "container/busy": np.array([1.0 if state.placing else 0.0]),
+            "objects/taken": np.array([0.0 if state.holder[k] == "" else 1.0 for k in self.ids]),
             "truth/human_target": np.array([idx.get(state.human_target, -1.0)]),
             "truth/robot_target": np.array([idx.get(state.robot_target, -1.0)]),
             "truth/human_phase": np.array([float(PHASES.index(state.human_phase))]),
@@ -252,11 +255,28 @@ class PickAndPlaceWorld:
         return state.events + end
 
 
+def session_trial(metadata: dict) -> tuple[int, int]:
+    """(trial, block): which of the participant's condition blocks this run is (0 for the first).
+
+    In closed loop the job's pipeline is ``metadata["closed_loop_pipeline"]``; its place in the
+    participant's ``condition_order`` is the block. Under the k-th condition, trial t is the
+    participant's own trial of that block, drawn afresh (the human's generator is seeded with
+    the block): the same trial number under the two conditions is not the same draw of the
+    person's randomness. The participant's style (``participant_style``) is the same in both.
+    Without the key (synthesis, older callers) the block is 0: the log's own trial."""
+    trial = int(metadata.get("trial", 1))
+    pipeline = metadata.get("closed_loop_pipeline")
+    order = list(metadata.get("condition_order") or [])
+    block = order.index(pipeline) if pipeline in order else 0
+    return trial, block
+
+
 def closed_loop_setup(metadata: dict, seed: int) -> tuple[PickAndPlaceWorld, PickAndPlaceHuman, dict]:
-    """The world, the participant and trial of ``metadata`` (their own seed is the log's), and the task."""
+    """The world, the participant and trial of ``metadata`` (their own seed is the log's; the
+    block of ``session_trial``; the partner settings of ``metadata["partner"]``), and the task."""
     task = dict(metadata.get("scenario_description") or task_description())
     participant = int(metadata.get("participant", 1))
-    trial = int(metadata.get("trial", 1))
+    trial, block = session_trial(metadata)
     base_seed = int(metadata.get("seed", 0))
     human = PickAndPlaceHuman(
         participant,
@@ -265,19 +285,29 @@ def closed_loop_setup(metadata: dict, seed: int) -> tuple[PickAndPlaceWorld, Pic
         {k: tuple(v) for k, v in task["objects"].items()},
         tuple(task.get("container", CONTAINER)),
         tuple(task.get("hand_rest", HAND_REST)),
+        partner=metadata.get("partner") or {},
+        block=block,
     )
     return PickAndPlaceWorld(), human, task
 
 
 def synthesize(
-    participant: int = 1, trial: int = 1, seed: int = 0, condition: str = "", ik: bool = True
+    participant: int = 1,
+    trial: int = 1,
+    seed: int = 0,
+    condition: str = "",
+    partner: dict[str, float] | None = None,
+    ik: bool = True,
 ) -> Log:
     """One trial with the study's robot (``condition``: ``anticipatory`` (default),
     ``non-anticipatory``, or ``counterbalanced``: the participant's first condition by id parity,
-    odd ids anticipatory first), as the world's log with the metadata a re-simulation needs."""
+    odd ids anticipatory first), as the world's log with the metadata a re-simulation needs.
+    ``partner``: multipliers of the population's partner settings (``PARTNER_KNOBS``; None or {}
+    the defaults), kept in ``metadata["partner"]`` when given."""
     from replay.engine import run_closed_loop
     from replay.pipelines import make_pipeline
 
+    partner = check_partner(partner)
     order = list(CONDITIONS) if participant % 2 else list(CONDITIONS)[::-1]
     cond = order[0] if condition == "counterbalanced" else (condition or "anticipatory")
     if cond not in CONDITIONS:
@@ -293,6 +323,7 @@ def synthesize(
         "seed": seed,
         "robot": "panda",
         "scenario_description": task_description(),
+        **({"partner": partner} if partner else {}),
     }
     world, human, task = closed_loop_setup(meta, seed)
     world.ik = ik and world.ik
@@ -310,4 +341,6 @@ SCENARIO = registry.Scenario(
     closed_loop_setup,
     rate_hz=RATE_HZ,
     max_s=MAX_S,
+    # the partner knobs for a study's sensitivity grid, where this version of Scenario has the field
+    **({"partner": dict(PARTNER_KNOBS)} if "partner" in {f.name for f in fields(registry.Scenario)} else {}),
 )

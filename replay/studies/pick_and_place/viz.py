@@ -17,6 +17,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from replay.log import Log
+from replay.metrics.pick_and_place import SPHERE_RADIUS_M
 from replay.run import Run
 from replay.viz import ViewHook, send_text, time_index
 
@@ -56,7 +57,7 @@ def send_fields(rec: rr.RecordingStream, run: Run) -> None:
 
 
 def _collision_onsets(log: Log, run: Run | None) -> list[tuple[int, str]]:
-    from replay.metrics.pick_and_place import SPHERE_DIAMETER_M, _robot_target
+    from replay.metrics.pick_and_place import CONTACT_M, _robot_target
     from replay.metrics.signals import held_at
 
     if run is None or "hand/pose" not in log or "robot/ee_pose" not in log or "truth/human_target" not in log:
@@ -67,7 +68,7 @@ def _collision_onsets(log: Log, run: Run | None) -> list[tuple[int, str]]:
     r = _robot_target(run, hand.t_ns)
     if r is None:
         return []
-    hit = (np.linalg.norm(hand.values[:, :3] - ee, axis=1) < SPHERE_DIAMETER_M) & (h >= 0) & (h == r)
+    hit = (np.linalg.norm(hand.values[:, :3] - ee, axis=1) < CONTACT_M) & (h >= 0) & (h == r)
     onset = np.flatnonzero(hit & ~np.concatenate([[False], hit[:-1]]))
     goals = list(run.outputs.metadata.get("goals", []))
     return [
@@ -98,7 +99,7 @@ def send_pick_and_place(rec: rr.RecordingStream, log: Log, run: Run | None) -> N
         ("world/hand/pose/sphere", (31, 119, 180)),
         ("world/robot/ee_pose/sphere", (214, 39, 40)),
     ):
-        rec.log(path, rr.Ellipsoids3D(half_sizes=[[0.025] * 3], colors=[color]), static=True)
+        rec.log(path, rr.Ellipsoids3D(half_sizes=[[SPHERE_RADIUS_M] * 3], colors=[color]), static=True)
     times, texts = [], []
     for e in log.events:
         if e.kind in ("target", "change_of_mind", "grasp", "place"):

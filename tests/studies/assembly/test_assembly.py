@@ -67,7 +67,7 @@ def test_a_trial_completes_every_task_in_order(log):
         assert ("done", wp, "human") in kinds and ("done", wp, "robot") in kinds
     for name in ("hand/pose", "robot/ee_pose", "task/constraints", "task/min_times", "objects/WP1/pose"):
         assert name in log.streams
-    assert scenario_from_log(log)["objects"]["WP3"] == pytest.approx([0.1, 0.0, 0.02])
+    assert scenario_from_log(log)["objects"]["WP3"] == pytest.approx([0.06, 0.0, 0.02])
 
 
 def test_participants_choose_different_orders():
@@ -173,8 +173,15 @@ def test_idle_shares_and_violations_on_a_hand_made_run():
     assert m["human_idle_pct"](run) == pytest.approx(100 * 2 / 8)  # ticks 0 and 7
     assert m["constraint_violations"](run) == 1
     ev[4] = Event(int(1e8), "work_start", {"object": "B", "by": "human"})
-    assert m["constraint_violations"](_run([act, phase, cons], ev)) == 2
+    # B started before its photo, and then photographed while the human worked on it
+    assert m["constraint_violations"](_run([act, phase, cons], ev)) == 3
     assert np.isnan(m["constraint_violations"](_run([act], ev)))
+    # the hand's start delay (phase 4) is not idle
+    before = Stream("human/phase", t, np.array([4, 4, 1, 1, 1, 1, 1, 2, 3, 3.0]), ("phase",))
+    assert m["human_idle_pct"](_run([act, before, cons], ev)) == pytest.approx(100 * 1 / 8)
+    assert m["same_piece_conflicts"](run) == 0
+    blocked = [*ev, Event(int(6e8), "same_piece", {"object": "B", "blocked": "robot"})]
+    assert m["same_piece_conflicts"](_run([act, phase, cons], blocked)) == 1
 
 
 def test_rerun_view_colours_pieces_and_draws_the_belief(log, tmp_path):
@@ -417,3 +424,220 @@ def test_replay_run_reads_a_recorded_station_through_the_mapping_alone(log, tmp_
     assert len(pa) == len(pb) > 0
     assert np.diff(pa.t_ns).min() == 100_000_000  # the scenario's 10 Hz, from the converted log
     np.testing.assert_allclose(pa.values, pb.values)
+
+
+# -- issue #18: the study's definitions and a person who watches the robot ------------------------
+
+
+def test_every_hindsight_trial_finishes_with_2cm_tracking_noise():
+    """The study's timer (accumulated, freed when it stops, hysteresis) finishes every trial of
+    the preset's 15 participants with 2 cm hand-tracking noise; issue #7's timer does not."""
+    m = metrics()
+
+    def finished(p, timer):
+        log = synthesize(participant=p, seed=0, condition="plan")
+        _, _, human, task = closed_loop_for(dict(log.metadata), 0)
+        world = AssemblyWorld(task, noise_m=0.02)
+        run = run_closed_loop(
+            world,
+            human,
+            make_pipeline("assembly-hindsight", timer=timer),
+            task,
+            CONTROL_HZ,
+            0,
+            120.0,
+            dict(log.metadata),
+        )
+        assert m["constraint_violations"](run) == 0
+        return any(e.kind == "trial_end" for e in run.world.events)
+
+    assert all(finished(p, "study") for p in range(1, 16))
+    assert not all(finished(p, "issue-7") for p in (1, 2, 3))
+
+
+def _station():
+    task = description()
+    world = AssemblyWorld(task, noise_m=0.0)
+    state = world.reset(Context(task, {}, np.random.default_rng(0), int(1e8)))
+    return task, world, state
+
+
+def _hover(world, state, task, piece, human, ticks):
+    from replay.pipelines.assembly import twist_to
+
+    goal = np.array(task["goal_poses"][piece])
+    for _ in range(ticks):
+        state = world.step(
+            state, Command(twist_to(goal, np.array(state.ee), 1.5, 0.15, 0.6)), human, int(1e8)
+        )
+    return state
+
+
+def test_one_agent_per_piece_the_robot_waits_while_the_human_works():
+    task, world, state = _station()
+    at_wp2 = np.array(task["objects"]["WP2"]) + (0.0, -0.03, 0.03)
+    state = world.step(state, Command(np.zeros(6)), HandAction(at_wp2, 1, started="WP2"), int(1e8))
+    assert state.human_on == 1 and list(world.observe(state).values["task/occupancy"]) == [0, 2, 0, 0]
+    state = _hover(world, state, task, "WP2", HandAction(at_wp2, 1), 150)  # the camera over WP2
+    assert not state.robot_done[1] and state.robot_blocked == 1
+    conflicts = [e.data for e in state.events if e.kind == "same_piece"]
+    assert conflicts == [{"object": "WP2", "blocked": "robot"}]  # one episode, counted once
+    state = world.step(state, Command(np.zeros(6)), HandAction(at_wp2, 2, finished="WP2"), int(1e8))
+    state = _hover(world, state, task, "WP2", HandAction(at_wp2, 2), 12)
+    assert state.robot_done[1]  # photographed once the human is done
+
+
+def test_one_agent_per_piece_the_human_waits_under_the_camera():
+    from replay.studies.assembly.human import AssemblyHuman
+
+    task, world, state = _station()
+    rest = HandAction(np.array([0.0, -0.35, 0.05]), 2)
+    state = _hover(world, state, task, "WP2", rest, 40)
+    for _ in range(100):  # hover until the photo is under way
+        if state.robot_on == 1:
+            break
+        state = _hover(world, state, task, "WP2", rest, 1)
+    assert state.robot_on == 1 and not state.robot_done[1]
+    from replay.studies.assembly.human import Participant
+
+    # a person who does not watch, going for WP2 first
+    human = AssemblyHuman(
+        Participant(("WP2", "WP4", "WP1", "WP3"), 0.8, (1.1,) * 4, 0.0, 0.0, 0.2, 0.0), task, 0.0
+    )
+    human.reset(Context(task, {}, np.random.default_rng(0), int(1e8)))
+    t0 = state.t_ns
+    acts = [human.act(t0 + k * int(1e8), world.observe(state)) for k in range(10)]  # reach 0.8 s
+    assert acts[-1].blocked == "WP2" and acts[-1].phase == 2 and not any(a.started for a in acts)
+    state = world.step(state, Command(np.zeros(6)), acts[-1], int(1e8))
+    assert [e.data for e in state.events if e.kind == "same_piece"] == [{"object": "WP2", "blocked": "human"}]
+    # the station refuses a human model that starts on a piece the camera holds
+    with pytest.raises(RuntimeError, match="robot holds it"):
+        world.step(state, Command(np.zeros(6)), HandAction(acts[-1].position, 1, started="WP2"), int(1e8))
+
+
+def _seen(human, t0, frames):
+    """Feed the person the robot's camera at ``frames`` (xyz per 0.1 s tick) from ``t0`` (s)."""
+    from replay.pipelines.base import Observation
+
+    out = None
+    for k, xyz in enumerate(frames):
+        t = int((t0 + 0.1 * k) * 1e9)
+        obs = Observation(
+            t, {"robot/ee_pose": np.array([*xyz, 1.0, 0, 0, 0]), "task/robot_done": np.zeros(4)}, {}
+        )
+        out = human.act(t, obs)
+    return out
+
+
+def _person(watch: float, reaction: float = 0.2):
+    from replay.studies.assembly.human import AssemblyHuman, Participant
+
+    task = description()
+    human = AssemblyHuman(
+        Participant(("WP2", "WP4", "WP1", "WP3"), 1.0, (1.1,) * 4, 0.0, 0.0, reaction, watch), task
+    )
+    human.reset(Context(task, {}, np.random.default_rng(0), int(1e8)))
+    return task, human
+
+
+def test_a_watching_person_leaves_the_piece_the_robot_heads_for_to_it():
+    task = description()
+    goal = np.array(task["goal_poses"]["WP2"][:3])
+    home = np.array(task["robot_home"])
+    frames = [home + (goal - home) * min(1.0, k / 30) for k in range(12)]  # heading for WP2
+    _, watching = _person(1.0)
+    _, blind = _person(0.0)
+    _seen(watching, 0.0, frames)
+    _seen(blind, 0.0, frames)
+    assert watching.current == "WP4" and blind.current == "WP2"
+
+
+def test_the_person_sees_the_robot_a_reaction_delay_late():
+    from replay.studies.assembly.human import robot_goal
+
+    task, human = _person(1.0, reaction=0.25)
+    goals = np.array([task["goal_poses"][g][:3] for g in task["objects"]])
+    goal = goals[1]
+    home = np.array(task["robot_home"])
+    # still until 0.6 s, then heading for WP2: the person's view still shows it still at 0.7 s
+    frames = [home] * 7 + [home + (goal - home) * (k / 30) for k in range(1, 5)]
+    _seen(human, 0.0, frames)
+    assert robot_goal(np.array(frames[-1]), np.array(frames[-3]), 0.2, goals, [True] * 4) == 1
+    assert human._robot_target(0.7) == -1 and human._robot_target(1.0) == 1
+
+
+def test_the_sound_tells_of_a_photo_a_reaction_later_and_without_it_later():
+    from replay.pipelines.base import Observation
+    from replay.studies.assembly.human import LOOK_S
+
+    task = description()
+    cam = np.array(task["goal_poses"]["WP3"][:3])
+    for watch, known in ((1.0, 5.0 + 0.2), (0.0, 5.0 + LOOK_S)):
+        _, human = _person(watch)
+        for k in range(0, 100):  # the camera stays over WP3 after its photo at 5 s
+            t = 0.1 * k
+            done = np.array([0, 0, 1.0 if t >= 5.0 - 1e-9 else 0, 0])
+            obs = Observation(
+                int(t * 1e9), {"robot/ee_pose": np.array([*cam, 1, 0, 0, 0]), "task/robot_done": done}, {}
+            )
+            human._perceive(t, obs)
+        assert human.known_at[2] == pytest.approx(known)
+    # without the sound, the camera seen leaving tells it sooner
+    _, human = _person(0.0)
+    for k in range(0, 80):
+        t = 0.1 * k
+        xyz = cam if t < 5.5 else cam + (0.0, 0.2, 0.2)
+        done = np.array([0, 0, 1.0 if t >= 5.0 - 1e-9 else 0, 0])
+        human._perceive(
+            t,
+            Observation(
+                int(t * 1e9), {"robot/ee_pose": np.array([*xyz, 1, 0, 0, 0]), "task/robot_done": done}, {}
+            ),
+        )
+    assert 5.5 < human.known_at[2] < 6.0
+
+
+def test_tracking_noise_is_drawn_per_participant_and_used():
+    people = [participant(p) for p in range(1, 16)]
+    noise = np.array([q.noise_m for q in people])
+    assert 0.012 < noise.min() and noise.max() < 0.035 and 0.017 < np.median(noise) < 0.024
+    assert len({round(q.reaction_s, 6) for q in people}) == 15
+    assert all(0.15 <= q.reaction_s <= 0.25 and 0.4 <= q.watchfulness <= 1.0 for q in people)
+    log = synthesize(participant=2, seed=0, condition="plan")
+    _, world, human, _ = closed_loop_for(dict(log.metadata), 0)
+    assert world.noise_m == human.person.noise_m == participant(2).noise_m
+    task, world, state = _station()
+    world = AssemblyWorld(task, noise_m=0.02)
+    world.reset(Context(task, {}, np.random.default_rng(3), int(1e8)))
+    hands = np.array([world.observe(state).values["hand/pose"][:3] for _ in range(2000)])
+    assert np.std(hands - np.array(state.hand), axis=0) == pytest.approx([0.02] * 3, rel=0.08)
+
+
+def test_the_hand_start_delay_is_its_own_phase_not_waiting(log):
+    phase = log.streams["human/phase"].values[:, 0]
+    assert list(phase[:5]) == [4] * 5 and 4 not in phase[6:]  # 0.5 s at 10 Hz before the start
+
+
+def test_partner_knobs_reach_the_closed_loop():
+    base = participant(3)
+    log = synthesize(participant=3, seed=0, condition="plan", partner={"reaction": 2.0, "watchfulness": 0.0})
+    assert log.metadata["partner"] == {"reaction": 2.0, "watchfulness": 0.0}
+    _, world, human, _ = closed_loop_for(dict(log.metadata), 0)
+    assert human.person.reaction_s == pytest.approx(2 * base.reaction_s) and human.person.watchfulness == 0.0
+    assert human.person.order == base.order and world.noise_m == base.noise_m
+    noisy = participant(3, partner={"tracking_noise": 1.5})
+    assert noisy.noise_m == pytest.approx(1.5 * base.noise_m)
+    assert "partner" not in synthesize(participant=3, seed=0, condition="plan").metadata
+    assert "partner" not in synthesize(participant=3, seed=0, condition="plan", partner={}).metadata
+    with pytest.raises(ValueError, match="patience.*reaction, watchfulness, tracking_noise"):
+        synthesize(participant=3, seed=0, condition="plan", partner={"patience": 1.0})
+    assert set(scenarios()["assembly"].partner) == {"reaction", "watchfulness", "tracking_noise"}
+
+
+def test_the_jaco2_stands_at_the_station_corner_and_reaches_every_piece(log):
+    from replay.studies.assembly.scenario import ROBOT_BASE
+
+    xs = [v[0] for v in description()["objects"].values()]
+    assert ROBOT_BASE[0] >= max(xs) and ROBOT_BASE[1] > 0.2  # beyond the row's end, behind it
+    photos = {e.data["object"] for e in log.events if e.kind == "done" and e.data["by"] == "robot"}
+    assert photos == {"WP1", "WP2", "WP3", "WP4"}

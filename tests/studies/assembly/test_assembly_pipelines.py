@@ -78,26 +78,126 @@ def test_cap_shares_the_excess_in_proportion():
     np.testing.assert_array_equal(cap_probs(np.array([0.5, 0.5]), 0.99), [0.5, 0.5])
 
 
-def test_precedence_frees_a_robot_constraint_only_after_the_minimum_time_above_threshold():
+def _feed(prec: Precedence, t: float, probs: np.ndarray, ticks: int, done=None):
+    """``ticks`` updates 0.1 s apart from ``t``; returns (t after, the last update's result)."""
+    done = np.zeros(len(probs)) if done is None else done
+    out = None
+    for _ in range(ticks):
+        out = prec.update(t, probs, done)
+        t = round(t + 0.1, 9)
+    return t, out
+
+
+HIGH, LOW, GONE = np.array([0.95, 0.03, 0.02]), np.array([0.85, 0.1, 0.05]), np.array([0.02, 0.95, 0.03])
+
+
+def test_precedence_frees_a_robot_constraint_when_the_timer_stops_having_reached_the_minimum_time():
     prec = Precedence(np.array([1, 3, 2]), np.array([2.0, 1.0, 1.0]), threshold=0.9)
-    done = np.zeros(3)
-    high, low = np.array([0.95, 0.03, 0.02]), np.array([0.85, 0.1, 0.05])
-    t = 0.0
-    for _ in range(19):  # 1.8 s above
-        possible, working = prec.update(t, high, done)
-        t += 0.1
-    assert working == 0 and not possible[0] and prec.state[0] == 1
-    prec.update(t, low, done)  # falls below: the timer stops and starts again from zero
-    t += 0.1
-    for _ in range(20):  # 1.9 s above since the restart
-        possible, _ = prec.update(t, high, done)
-        t += 0.1
-    assert not possible[0]
-    possible, _ = prec.update(t, high, done)  # 2.0 s: freed
-    assert possible[0] and prec.state[0] == 3
+    t, (possible, working) = _feed(prec, 0.0, HIGH, 30)  # 2.9 s recorded, the person still there
+    assert working == 0 and not possible[0] and prec.state[0] == 1  # not while the timer runs
+    assert prec.timers(t - 0.1)[0] == pytest.approx(2.9)
+    t, (possible, working) = _feed(prec, t, GONE, 4)  # left, but for less than the dwell (0.5 s)
+    assert working == 0 and prec.state[0] == 1
+    t, (possible, working) = _feed(prec, t, GONE, 1)  # 0.5 s gone: the timer stops, the piece frees
+    assert prec.state[0] == 3 and possible[0] and working == 1  # (the timer of piece 1 runs now)
     # a free piece stays free; a photographed piece is no longer possible
-    possible, working = prec.update(t + 0.1, low, np.array([1.0, 0, 0]))
-    assert working == -1 and list(possible) == [False, True, True]
+    possible, _ = prec.update(t, LOW, np.array([1.0, 0, 0]))
+    assert list(possible) == [False, True, True]
+
+
+def test_precedence_too_short_a_visit_keeps_the_constraint_and_visits_accumulate():
+    prec = Precedence(np.array([1, 3, 2]), np.array([2.0, 1.0, 1.0]))
+    t, _ = _feed(prec, 0.0, HIGH, 13)  # 1.2 s recorded
+    t, _ = _feed(prec, t, GONE, 10)  # left: the timer stops short of 2 s
+    assert prec.state[0] == 1 and prec.timers(t)[0] == pytest.approx(1.2)
+    t, _ = _feed(prec, t, HIGH, 10)  # back for 0.9 s more: 2.1 s in all
+    assert prec.state[0] == 1
+    t, _ = _feed(prec, t, GONE, 10)
+    assert prec.state[0] == 3 and prec.timers(t)[0] == pytest.approx(2.1)
+
+
+def test_a_dip_below_the_threshold_neither_stops_nor_restarts_the_timer():
+    """2 cm tracking noise makes the belief of the piece the hand rests on dip for a tick or two:
+    the study's timer (hysteresis: release at 0.5, dwell 0.5 s) rides through; issue #7's reading
+    (restart on any dip) never reaches the minimum time."""
+    dips = [HIGH] * 8 + [LOW] + [HIGH] * 7 + [np.array([0.4, 0.5, 0.1])] * 2 + [HIGH] * 8 + [GONE] * 6
+    study = Precedence(np.array([1, 3, 2]), np.array([2.0, 1.0, 1.0]))
+    old = Precedence(np.array([1, 3, 2]), np.array([2.0, 1.0, 1.0]), 0.9, 0.0, 0.9, False, False)
+    for k, p in enumerate(dips):
+        study.update(k * 0.1, p, np.zeros(3))
+        old.update(k * 0.1, p, np.zeros(3))
+    assert study.state[0] == 3 and study.timers(3.1)[0] == pytest.approx(2.5)
+    assert old.state[0] == 1  # runs of 0.7, 0.6 and 0.7 s: never 2 s
+    # issue #7's reading frees during the work, as soon as one run reaches the minimum
+    old2 = Precedence(np.array([1, 3, 2]), np.array([2.0, 1.0, 1.0]), 0.9, 0.0, 0.9, False, False)
+    _feed(old2, 0.0, HIGH, 21)
+    assert old2.state[0] == 3
+
+
+def test_the_hindsight_timer_option_is_checked():
+    assert make_pipeline("assembly-hindsight", timer="issue-7").params["timer"] == "issue-7"
+    with pytest.raises(ValueError, match="issue-7"):
+        make_pipeline("assembly-hindsight", timer="restart")
+
+
+def test_the_robot_slows_near_the_hand_with_either_algorithm():
+    from replay.pipelines.assembly import SLOW_FAR, SLOW_NEAR, FixedSequenceController, speed_scale
+
+    ee = np.array([0.0, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0])
+    assert speed_scale(None, ee, SLOW_NEAR, SLOW_FAR) == 1.0
+    assert speed_scale(np.array([0.0, 0.0, 0.3 - SLOW_NEAR / 2]), ee, SLOW_NEAR, SLOW_FAR) == 0.0
+    mid = (SLOW_NEAR + SLOW_FAR) / 2
+    assert speed_scale(np.array([0.0, 0.0, 0.3 - mid]), ee, SLOW_NEAR, SLOW_FAR) == pytest.approx(0.5)
+    assert speed_scale(np.array([0.0, 0.0, 0.3 - SLOW_FAR - 0.1]), ee, SLOW_NEAR, SLOW_FAR) == 1.0
+    task = _task()
+    far_ee = np.array([0.2, 0.4, 0.4, 1.0, 0.0, 0.0, 0.0])  # 0.4 m or more from every goal
+    for ctl in (HindsightController(), FixedSequenceController()):
+        ctl.reset(_ctx(task))
+        speeds = []
+        for hand in ([0.0, -0.6, 0.0], [0.2, 0.4 - mid, 0.4]):  # far away; halfway in the band
+            obs = _obs(0, robot__ee_pose=far_ee, task__robot_done=[0, 0, 0], hand__pose=[*hand, 0, 0, 0, 1])
+            speeds.append(float(np.linalg.norm(ctl.command(0, obs, Intent(tuple(GOALS))).twist[:3])))
+        assert speeds[0] == pytest.approx(0.15) and speeds[1] == pytest.approx(0.075)
+
+
+def test_the_fixed_order_does_not_start_on_a_robot_constrained_piece():
+    pts = np.array([[0.3, 0, 0], [-0.3, 0, 0], [0.1, 0, 0], [-0.1, 0, 0]])
+    assert shortest_order(np.array([0.4, 0, 0]), pts) == (0, 2, 3, 1)  # would start on 0
+    order = shortest_order(np.array([0.4, 0, 0]), pts, np.array([True, False, False, False]))
+    assert order[0] != 0 and order == (2, 0, 3, 1)
+    from replay.pipelines.assembly import FixedSequenceController
+    from replay.studies.assembly.scenario import description
+
+    d = description()
+    ctl = FixedSequenceController()
+    ctl.reset(_ctx(d))
+    ee = np.array([*d["robot_home"], 1.0, 0.0, 0.0, 0.0])
+    cmd = ctl.command(
+        0, _obs(0, robot__ee_pose=ee, task__robot_done=[0] * 4, task__human_done=[0] * 4), Intent(())
+    )
+    assert cmd.mode == "photo" and d["constraints"][cmd.target_id] != 1  # moving from t = 0
+
+
+def test_beta_puts_every_piece_the_hand_works_on_above_the_threshold():
+    """The station's row is 12 cm apart: at beta 60 /m the noise-free belief of the piece the
+    hand rests on passes 0.9 on every piece; at 40 /m the middle pieces never do."""
+    from replay.studies.assembly.human import HAND_OFFSET, HAND_REST
+    from replay.studies.assembly.scenario import description
+
+    d = description()
+
+    def final(beta, piece):
+        m = MaxEntIntent(beta)
+        m.reset(_ctx(d))
+        start, goal = np.array(HAND_REST), np.array(d["objects"][piece]) + HAND_OFFSET
+        for k in range(40):
+            s = min(1.0, k / 12)
+            p = start + (goal - start) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+            probs = m.update(k, _obs(k, hand__pose=[*p, 0, 0, 0, 1])).probs
+        return probs[list(d["objects"]).index(piece)]
+
+    assert all(final(60.0, g) > 0.9 for g in d["objects"])
+    assert final(40.0, "WP2") < 0.9 and final(40.0, "WP3") < 0.9
 
 
 def test_robot_stop_rule():

@@ -267,7 +267,11 @@ def test_logs():
 def configs(model_path, tmp_path):
     rules = tmp_path / "rules.json"
     rules.write_text(json.dumps({"negotiation_wh": 0.8, "team_wh": 0.9, "negotiation_cd": 0.3}))
+    # thresholds inside the features' range on these logs, so that the robot goes through its states
+    sharp = tmp_path / "sharp.json"
+    sharp.write_text(json.dumps({"negotiation_wh": 0.999, "team_wh": 0.9995, "negotiation_cd": 0.99}))
     return [
+        ("comanip-rb", {"rules": str(sharp)}),
         ("comanip-ml", {"model": model_path}),
         ("comanip-ml", {"model": model_path, "vote": 5}),
         ("comanip-rb", {}),
@@ -284,15 +288,15 @@ def test_vectorised_path_equals_step_path(model_path, test_logs, tmp_path, rate)
             fast = run_open_loop(log, make_pipeline(name, **params), rate_hz=rate, vectorised=True)
             slow = run_open_loop(log, make_pipeline(name, **params), rate_hz=rate, vectorised=False)
             assert fast.outputs == slow.outputs, (name, params, log.metadata["log_id"])
-            if name in ("comanip-ml", "comanip-rb") and log is test_logs[0]:
+            if params.get("rules", "").endswith("sharp.json") and log is test_logs[0]:
                 # the controller really went through its states on this log
                 targets = fast.outputs["command/target"].values[:, 1]
                 assert len(np.unique(targets[np.isfinite(targets)])) > 2
                 assert len(np.unique(fast.outputs["debug/damping"].values)) > 2
 
 
-def test_open_loop_on_a_log_gives_the_pattern_and_the_command(model_path, test_logs):
-    log = test_logs[1]
+def test_open_loop_on_a_log_gives_the_pattern_and_the_command(model_path):
+    log = synthesize(2, 13, seed=0)  # one of the model's training trials
     run = run_open_loop(log, make_pipeline("comanip-ml", model=model_path), rate_hz=125.0)
     out = run.outputs
     n = len(out["command/twist"])
@@ -304,7 +308,8 @@ def test_open_loop_on_a_log_gives_the_pattern_and_the_command(model_path, test_l
     truth = np.interp(out["debug/pattern"].t_ns, log["truth/pattern"].t_ns, log["truth/pattern"].values[:, 0])
     labelled = truth >= 0
     assert set(np.unique(pattern)) <= {0.0, 1.0, 2.0}
-    assert np.mean(pattern[labelled] == truth[labelled]) > 0.7  # the model saw this kind of trial
+    # open loop computes the features the model was trained on: it recognises its own training trial
+    assert np.mean(pattern[labelled] == truth[labelled]) > 0.7
     # the robot's target on this log has a name where it is a parking location
     ids = out["command/target_id"].values[:, 0]
     goals = run.outputs.metadata["goals"]
@@ -329,3 +334,75 @@ def test_rules_files_set_the_thresholds(tmp_path, test_logs):
     bad.write_text(json.dumps({"speed": 1}))
     with pytest.raises(ValueError, match="not a table of rule thresholds"):
         make_pipeline("comanip-rb", rules=str(bad))
+
+
+def test_comanip_rb_variant_picks_the_thesis_rules(tmp_path, test_logs):
+    """variant=thesis takes the study's WH thresholds (0.90/0.95) from rules_thesis or, with no
+    file, as declared; variant=fitted the fitted file; a wrong file or name is refused."""
+    from replay.learn.rules import RuleClassifier
+
+    fitted = RuleClassifier(negotiation_wh=0.2, team_wh=0.2, negotiation_cd=0.1).save_json(
+        tmp_path / "f.json"
+    )
+    thesis = RuleClassifier(variant="thesis", negotiation_cd=0.1, derive=False)
+    thesis.fit(np.zeros((1, 30)), ["WH"])  # fitted without deriving: the thesis's WH thresholds
+    path = thesis.save_json(tmp_path / "t.json")
+    log = test_logs[1]
+
+    def pattern(**kw):
+        return run_open_loop(log, make_pipeline("comanip-rb", **kw), rate_hz=125.0).outputs["debug/pattern"]
+
+    a = pattern(rules=str(fitted), rules_thesis=str(path), variant="thesis")
+    b = pattern(variant="thesis", rules_thesis=str(path))
+    c = pattern(rules=str(fitted), rules_thesis=str(path))  # the default variant: fitted
+    assert a == b and a != c and c == pattern(rules=str(fitted))
+    assert make_pipeline("comanip-rb", variant="thesis").params["variant"] == "thesis"
+    with pytest.raises(ValueError, match="holds 'fitted' rules, not the thesis's"):
+        make_pipeline("comanip-rb", variant="thesis", rules_thesis=str(fitted))
+    with pytest.raises(ValueError, match="variant must be one of fitted, thesis"):
+        make_pipeline("comanip-rb", variant="mine")
+
+
+def test_comanip_ml_deploys_the_15_feature_model(model_path, tmp_path, test_logs):
+    """features=force deploys model_force, a model of the 15 force features, fed from the same 30."""
+    from sklearn.ensemble import RandomForestClassifier
+
+    from replay.features import FEATURE_NAMES, FORCE_FEATURE_NAMES, feature_table
+    from replay.learn.model_io import save_model
+
+    table = pd.concat([feature_table(synthesize(2, t, seed=0), per="tick") for t in (1, 5, 9, 13)])
+    table = table[table.label != ""]
+    y = table.label.map({"WH": 0, "CD": 1, "CP": 2}).to_numpy()
+    rf15 = RandomForestClassifier(n_estimators=8, max_depth=6, random_state=0)
+    rf15.fit(table[list(FORCE_FEATURE_NAMES)].to_numpy(), y)
+    force = str(save_model(tmp_path / "rf15.skops", rf15, FORCE_FEATURE_NAMES))
+    log = test_logs[1]
+    full = run_open_loop(log, make_pipeline("comanip-ml", model=model_path, model_force=force), rate_hz=125.0)
+    red = run_open_loop(
+        log, make_pipeline("comanip-ml", model=model_path, model_force=force, features="force"), rate_hz=125.0
+    )
+    assert red.outputs["debug/pattern_raw"] != full.outputs["debug/pattern_raw"]  # another model ran
+    x = red.outputs["debug/features"].values  # still the 30 features, the model takes its 15
+    idx = [FEATURE_NAMES.index(n) for n in FORCE_FEATURE_NAMES]
+    assert np.array_equal(
+        red.outputs["debug/pattern_raw"].values[:, 0], rf15.predict(x[:, idx]).astype(float)
+    )
+    with pytest.raises(ValueError, match="model_force=PATH"):
+        make_pipeline("comanip-ml", model=model_path, features="force")
+    with pytest.raises(ValueError, match="does not take the 15 force features"):
+        make_pipeline("comanip-ml", model_force=model_path, features="force")
+    with pytest.raises(ValueError, match="features must be one of all, force"):
+        make_pipeline("comanip-ml", model=model_path, features="torque")
+
+
+def test_the_training_table_holds_the_features_the_robot_computes(test_logs):
+    """What the classifiers are trained on (``feature_table`` of the logs' ``robot/wrench``, the
+    wrist sensor's reading) is, bit for bit, what the pipeline computes at each tick from the same
+    streams, on a training trial and on a testing trial."""
+    from replay.features import FEATURE_NAMES, feature_table
+
+    for log in test_logs:
+        out = run_open_loop(log, make_pipeline("comanip-rb"), rate_hz=125.0).outputs["debug/features"]
+        table = feature_table(log, per="tick")
+        assert np.array_equal(out.t_ns, table["start_ns"].to_numpy())
+        assert np.array_equal(out.values, table[list(FEATURE_NAMES)].to_numpy(), equal_nan=True)

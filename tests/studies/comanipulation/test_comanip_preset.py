@@ -25,10 +25,19 @@ def test_training_step_trains_and_hands_over_its_models(preset_out):
     design = json.loads((preset_out / "design.json").read_text())
     assert design["training"]["participants"] == 2 and design["training"]["trials"] == 16
     assert set(design["training"]["labels"]) == {"WH", "CD", "CP"}
-    assert (preset_out / "train" / "models" / "rf.skops").is_file()
+    train = preset_out / "train"
+    for f in ("models/rf.skops", "models/rules.json", "models/rules-thesis.json", "force/models/rf.skops"):
+        assert (train / f).is_file(), f
+    assert set(design["training"]["cv_accuracy"]) == {"rf", "rules", "rules-thesis", "rf-force"}
     manifests = [json.loads(p.read_text()) for p in (preset_out / "runs").glob("*/manifest.json")]
     ml = [m["config"]["params"] for m in manifests if m["config"]["pipeline"] == "comanip-ml"]
     assert len(ml) == 2 and all(p["model"].endswith("rf.skops") and p["vote"] == 10 for p in ml)
+    # both models handed over; the study file deploys the 30-feature one
+    assert all(p["features"] == "all" and p["model_force"].endswith("force/models/rf.skops") for p in ml)
+    rb = [m["config"]["params"] for m in manifests if m["config"]["pipeline"] == "comanip-rb"]
+    assert all(p["variant"] == "thesis" and p["rules_thesis"].endswith("rules-thesis.json") for p in rb)
+    thesis = json.loads((train / "models" / "rules-thesis.json").read_text())["thresholds"]
+    assert thesis["negotiation_wh"] == 0.90 and thesis["team_wh"] == 0.95  # published, not derived
 
 
 def test_every_participant_meets_the_four_modes_in_closed_loop(preset_out):
@@ -43,7 +52,12 @@ def test_every_participant_meets_the_four_modes_in_closed_loop(preset_out):
     design = json.loads((preset_out / "design.json").read_text())
     orders = design["condition_order"]
     assert orders["1"] != orders["2"] and all(sorted(o) == sorted(COMANIP_MODES) for o in orders.values())
-    assert design["analysis"] == "rm-anova"
+    assert design["analysis"] == "rm-anova-hf"  # Huynh–Feldt where Mauchly rejects, as the thesis
+    # the CP-damping share is measured beside the true CP share, for every mode
+    cp = df[df["metric"].isin(["cp_damping_share", "true_cp_share"])]
+    assert cp.groupby("metric")["value"].count().to_dict() == {"cp_damping_share": 8, "true_cp_share": 8}
+    passive = cp[(cp["pipeline"] == "comanip-passive") & (cp["metric"] == "cp_damping_share")]
+    assert (passive["value"] == 0).all()  # a robot that never classifies never brakes for CP
 
 
 def test_the_report_shows_references_training_and_findings(preset_out):
@@ -52,7 +66,7 @@ def test_the_report_shows_references_training_and_findings(preset_out):
     assert "## Training: the interaction-pattern classifiers" in md and "Random forest" in md
     assert "## Published findings: reproduced here?" in md
     findings = json.loads((preset_out / "findings.json").read_text())
-    assert len(findings) == 5 and {f["result"] for f in findings} <= {
+    assert len(findings) == 9 and {f["result"] for f in findings} <= {
         "reproduced",
         "not reproduced",
         "not checked",

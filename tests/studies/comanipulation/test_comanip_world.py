@@ -187,7 +187,7 @@ def test_a_training_trial_ends_3_s_after_parking_and_a_time_limit_ends_any_trial
     locs = LAYOUT.locations["training"]
     s = world.reset(ctx())
     s = drive(world, s, locs["A"], lambda s: len(kinds(s, "target_shown")) == 2)
-    assert 0.099 <= math.dist((s.x, s.y), locs["A"][:2]) < 0.10
+    assert 0.098 <= math.dist((s.x, s.y), locs["A"][:2]) < 0.10  # within a step (1.6 mm)
     s = drive(world, s, locs["E"], lambda s: world.done(s))
     end = kinds(s, "trial_end")
     assert end[0].data == {"reason": "done"}
@@ -205,7 +205,9 @@ def test_world_state_is_a_value_and_the_box_moves_with_the_twist():
     a = world.step(s0, cmd, HumanAction(1.0, 2.0, 5.0, 0.01, 0, 0.55, 0.0), DT)
     b = world.step(s0, cmd, HumanAction(1.0, 2.0, 5.0, 0.01, 0, 0.55, 0.0), DT)
     assert a == b and a is not s0 and s0.t_ns + DT == a.t_ns
-    assert a.x == pytest.approx(s0.x + 0.1 * 0.008) and a.y == pytest.approx(s0.y - 0.2 * 0.008)
+    # the servo ramps the velocity from 0 to the command over the control period
+    assert a.x == pytest.approx(s0.x + 0.05 * 0.008) and a.y == pytest.approx(s0.y - 0.1 * 0.008)
+    assert (a.ax, a.ay) == pytest.approx((0.1 / 0.008, -0.2 / 0.008))
     branch = a._replace(x=0.7)  # a copy, the original untouched
     assert a.x != 0.7 and branch.x == 0.7
     obs = world.observe(a)
@@ -214,7 +216,10 @@ def test_world_state_is_a_value_and_the_box_moves_with_the_twist():
     assert h[:3] == pytest.approx([1.0, 2.0, 5.0], abs=0.6)
     assert h[5] == pytest.approx(0.15 * 2.0 + 0.01, abs=0.03)  # tz = r_x f_y + wrist
     assert h[4] == pytest.approx(0.05 * 1.0 - 0.15 * 5.0, abs=0.03)  # ty = r_z f_x - r_x f_z
-    assert r[:2] == pytest.approx([3.0, 4.0], abs=0.6) and r[5] == pytest.approx(-0.15 * 4.0, abs=0.03)
+    # the wrist sensor: the box on the robot, F_H - m a; not the commanded active force (3, 4)
+    m = LAYOUT.box_mass_kg
+    assert r[:3] == pytest.approx([1.0 - m * a.ax, 2.0 - m * a.ay, 5.0], abs=0.6)
+    assert r[3:] == pytest.approx(h[3:], abs=0.05)  # the box does not rotate: the human's torque
     assert obs.values["object/twist"][:2] == pytest.approx([0.1, -0.2])
     assert obs.values["task/target"][3] == world.names.index("A")
     assert obs.values["truth/pattern"][0] == 0  # WH: the robot has no target of its own
@@ -225,8 +230,8 @@ def test_world_state_is_a_value_and_the_box_moves_with_the_twist():
 
 
 def test_participants_differ_and_are_seeded():
-    ps = [participant_params(p, seed=0) for p in range(1, 21)]
-    assert participant_params(4, 0) == ps[3] and participant_params(4, 1) != ps[3]
+    ps = [participant_params(p, seed=0, cohort="testing") for p in range(1, 21)]
+    assert participant_params(4, 0, "testing") == ps[3] and participant_params(4, 1, "testing") != ps[3]
     delays = np.array([p.delay_s for p in ps])
     assert 0.13 < delays.mean() < 0.19 and delays.std() > 0.01
     assert len({p.stiffness for p in ps}) == 20
@@ -239,7 +244,7 @@ def test_the_human_reacts_after_its_delay_and_pushes_toward_its_target():
     s = world.reset(c)
     human.reset(c)
     targets, pushes = [], []
-    for _ in range(150):
+    for _ in range(750):
         act = human.act(s.t_ns, world.observe(s))
         targets.append(act.target)
         pushes.append((act.fx, act.fy))
@@ -247,8 +252,9 @@ def test_the_human_reacts_after_its_delay_and_pushes_toward_its_target():
     adopted = targets.index(world.names.index("A")) * DT * 1e-9
     assert set(targets) == {-1, world.names.index("A")}
     assert human.params.delay_s <= adopted < human.params.delay_s + DT * 1e-9
-    fx, fy = np.mean(pushes[-40:], axis=0)
-    assert fy > 10 and fy > 5 * abs(fx)  # toward A, which lies along +y
+    fx, fy = np.mean(pushes[700:750], axis=0)  # 5.6-6 s: the re-plans ask for ever more force
+    early = np.mean(pushes[200:250], axis=0)[1]  # 1.6-2 s
+    assert fy > 5 and fy > 5 * abs(fx) and fy > 2 * early  # toward A, which lies along +y
     assert np.abs(pushes[: int(adopted / (DT * 1e-9))]).max() < 4  # before: tremor only
 
 
@@ -349,8 +355,12 @@ def test_an_unyielding_robot_toward_a_wrong_target_costs_time_and_force(particip
     _, t_wrong, f_wrong = closed("Tr-S1", "comanip-unyielding", participant, robot_target="C")
     _, t_passive, f_passive = closed("Tr-S1", "comanip-passive", participant)
     _, t_right, f_right = closed("Tr-S1", "comanip-unyielding", participant)
-    assert t_wrong > t_passive > t_right and t_wrong > t_right + 0.2
-    assert f_wrong > 1.5 * f_passive and f_passive > 1.2 * f_right
+    # resistance makes the person slower and costs force; help toward the person's own target
+    # makes it faster (the re-plan from the box's state accepts it); in a first trial (no
+    # adaptation yet) the person still pays the damping of the faster box itself, so the force
+    # is about the passive one (participant 1: 2 % less; participant 5: 21 % more)
+    assert t_wrong > t_passive + 1.0 and t_passive > t_right + 1.0
+    assert f_wrong > 1.5 * f_passive and f_right < 1.3 * f_passive
     # an oblique wrong target (Tr-S9: human E, robot A, 45 degrees apart) still costs force
     _, _, f_oblique = closed("Tr-S9", "comanip-unyielding", participant)
     _, _, f_oblique_passive = closed("Tr-S9", "comanip-passive", participant)

@@ -109,3 +109,21 @@ def test_pattern_metrics():
     assert np.isnan(m("pattern_accuracy", make_run()))
     none = make_run(truth, np.full(len(T), -1), np.full(len(T), -1))  # a mode without a classifier
     assert np.isnan(m("pattern_accuracy", none)) and np.isnan(m("detection_latency", none))
+
+
+def test_cp_damping_share_beside_the_true_cp_share():
+    """The robot brakes (damping above b_a) on 3 s of the 10 s with a truth, the person parks (CP)
+    on 1 s: 30 % against 10 %; before the truth starts (-1) nothing counts."""
+    truth = np.where(T < 1 * S, -1, np.where(T >= 9 * S, 2, 0))
+    damping = np.full(len(T), 60.0)
+    damping[(T >= 4 * S) & (T < 7 * S)] = 150.0  # ramping toward b_cp: above b_a
+    run = make_run(truth)
+    outs = Log.from_streams([Stream("debug/damping", T, damping[:, None], ("damping[0]",))])
+    run = Run(RunConfig("comanip-test", 0, 100.0, "closed", {"b_a": 60.0}), outs, run.world)
+    n = int((T >= 1 * S).sum())
+    assert m("cp_damping_share", run) == pytest.approx(int(((T >= 4 * S) & (T < 7 * S)).sum()) / n)
+    assert m("true_cp_share", run) == pytest.approx(int((T >= 9 * S).sum()) / n)
+    # a robot rendering more damping by its own setting does not count as braking for CP
+    stiff = Run(RunConfig("comanip-test", 0, 100.0, "closed", {"b_a": 150.0}), outs, run.world)
+    assert m("cp_damping_share", stiff) == 0.0
+    assert np.isnan(m("cp_damping_share", make_run(truth)))  # no damping stream: not applicable

@@ -45,8 +45,18 @@ def log():
 def test_registered_with_their_parameters():
     known = pipelines()
     for name in ("act", "act-force", "afc"):
-        assert known[name].inputs == ("human/wrench", "robot/state")
+        assert known[name].inputs == ("robot/wrench", "robot/state")
         assert known[name].params() == {"model": "", "ensemble": 0, "execute": 0}
+
+
+def test_afc_ens_is_afc_with_ensembling(models, log):
+    ens = make_pipeline("afc-ens", model=str(models["afc"]))
+    assert ens.name == "afc-ens" and ens.params["ensemble"] == 1
+    a = run_open_loop(log, ens, rate_hz=50.0).outputs["command/target"].values
+    b = _outputs(log, "afc", models["afc"], ensemble=1)["command/target"].values
+    np.testing.assert_array_equal(a, b)
+    c = _outputs(log, "afc", models["afc"])["command/target"].values
+    assert not np.array_equal(a, c)
 
 
 def _outputs(log, name, model, **kw):
@@ -162,7 +172,7 @@ def test_a_model_with_images_reads_the_camera(tmp_path):
     path = tmp_path / "afc-img.pt"
     train_policy(logs, cfg, path, 3, progress=False, checkpoint_every=0)
     p = make_pipeline("afc", model=str(path))
-    assert p.inputs == ("human/wrench", "robot/state", "camera/top")
+    assert p.inputs == ("robot/wrench", "robot/state", "camera/top")
     log = make_log(4, duration_s=1.0, images=True)
     target = run_open_loop(log, p, rate_hz=50.0).outputs["command/target"].values
     assert np.all(np.isfinite(target))

@@ -24,6 +24,7 @@ from replay.study import get_study
 from replay.study_run import run_study
 
 COTRANSPORT = tuple(get_study("cotransport").pipeline_names())
+TRAINED = ("act", "act-force", "afc")  # the three models; afc-ens runs AFC's, the baselines none
 
 TINY = {"width": 16, "heads": 2, "ff": 32, "enc_layers": 1, "dec_layers": 1, "cvae_layers": 1}
 TINY |= {"latent": 8, "force_proj": 16, "force_out": 16}
@@ -43,7 +44,9 @@ def preset_out(tmp_path_factory):
 def test_the_preset_is_the_studys_design():
     p = get_study("cotransport")
     assert (p.participants, p.trials, p.training.participants, p.training.trials) == (4, 18, 4, 25)
-    assert p.pipeline_names() == ["act", "act-force", "afc"] and p.closed_loop and p.condition == "plan"
+    assert p.pipeline_names() == ["act", "act-force", "afc", "afc-ens", "ct-hold", "ct-admittance"]
+    assert p.closed_loop and p.condition == "plan"
+    assert p.sensitivity is not None and len(p.sensitivity.settings()) == 9
     assert p.first_trial == 101 and p.training.step == "replay.studies.cotransport.training:train_cotransport"
     refs = {r["pipeline"]: r["published"] for r in p.references if r["metric"] == "ct_collab_ratio"}
     assert refs == {"afc": 75.43, "act-force": 64.32, "act": 62.76}
@@ -83,15 +86,18 @@ def test_training_shrinks_with_the_preset_and_hands_over_three_models(preset_out
     # 1 of 4 participants -> 2 training participants; 2 of 18 trials -> 16 demonstrations each
     assert (tr["participants"], tr["trials"], tr["steps"]) == (2, 16, STEPS)
     assert (tr["train_demos"], tr["test_demos"]) == (26, 6)  # trials 5, 10, 15 held out
-    assert tr["overrides"] == TINY and set(tr["models"]) == set(COTRANSPORT)
+    assert tr["overrides"] == TINY and set(tr["models"]) == set(TRAINED)
     for model in ("act", "act_force", "afc"):
         assert (preset_out / "train" / "models" / f"{model}.pt").is_file()
     manifests = [json.loads(p.read_text()) for p in (preset_out / "runs").glob("*/manifest.json")]
-    params = {m["config"]["pipeline"]: m["config"]["params"]["model"] for m in manifests}
+    params = {m["config"]["pipeline"]: m["config"]["params"].get("model", "") for m in manifests}
     assert {k: v.rsplit("/", 1)[-1] for k, v in params.items()} == {
         "act": "act.pt",
         "act-force": "act_force.pt",
         "afc": "afc.pt",
+        "afc-ens": "afc.pt",  # the same model, ensembling on
+        "ct-hold": "",
+        "ct-admittance": "",
     }
 
 
@@ -100,12 +106,19 @@ def test_open_loop_on_the_held_out_demonstrations(preset_out):
     assert [d["log_id"] for d in result["per_demo"]] == [
         f"cotransport-p{p:02d}-t{t:03d}" for p in (1, 2) for t in (5, 10, 15)
     ]
-    for name in (*COTRANSPORT, HOLD):
+    for name in (*TRAINED, "afc-ens", "ct-admittance", HOLD):
         s = result["pooled"][name]
-        assert 0 < s["error_mean"] < 3.0 and s["error_sd"] >= 0 and s["error_range"] >= 0, name
+        # a 3-step model's far chunk steps are noise over a decimetre-wide range, and ensembling
+        # averages them in: only the executed-frames models are bounded tightly
+        bound = 30.0 if name == "afc-ens" else 3.0
+        assert 0 < s["error_mean"] < bound and s["error_sd"] >= 0 and s["error_range"] >= 0, name
         assert s["steps"] > 6 * 100  # every tick but the first chunk's of six demonstrations
     # the constant chunk errs by at most how far the grasp point moves in ten ticks
     assert result["pooled"][HOLD]["error_mean"] < 0.05
+    # the known admittance needs no training; on the same cadence it errs as the constant chunk
+    # does, give or take what the held force predicts of the next ten ticks
+    adm = result["pooled"]["ct-admittance"]["error_mean"]
+    assert adm < 0.05 and adm != result["pooled"][HOLD]["error_mean"]
 
 
 def test_the_constant_chunk_holds_the_pose_of_each_replan():
@@ -132,7 +145,7 @@ def test_closed_loop_over_the_trial_plans(preset_out):
     assert set(df["pipeline"]) == set(COTRANSPORT)
     assert sorted(df["log_id"].unique()) == ["cotransport-p01-t101", "cotransport-p01-t102"]
     ratio = df[df.metric == "ct_collab_ratio"]["value"]
-    assert len(ratio) == 6 and ratio.between(0, 100).all()
+    assert len(ratio) == 2 * len(COTRANSPORT) and ratio.between(0, 100).all()
     assert df[df.metric == "ct_position_error"]["value"].isna().all()  # open loop only
     assert df[df.metric == "human_force"]["value"].between(0.1, 100).all()
     assert (df[df.metric == "task_completion_time"]["value"] > 0).all()
@@ -153,7 +166,7 @@ def test_the_report_has_the_open_loop_section_and_the_references(preset_out):
     build_report(preset_out)
     assert (preset_out / "report.md").read_bytes() == before
     ours = json.loads((preset_out / "design.json").read_text())["open_loop"]
-    assert all(math.isfinite(ours[n]["error_mean"]) for n in COTRANSPORT) and np.isfinite(ours[HOLD]["slope"])
+    assert all(math.isfinite(ours[n]["error_mean"]) for n in TRAINED) and np.isfinite(ours[HOLD]["slope"])
 
 
 def test_bench_section_measures_latency_and_closed_loop_speed(tmp_path, monkeypatch):
@@ -161,7 +174,7 @@ def test_bench_section_measures_latency_and_closed_loop_speed(tmp_path, monkeypa
 
     monkeypatch.setenv(CONFIG_ENV, json.dumps(TINY))
     r = cotransport_benchmark(tmp_path, predictions=8, trials=1, train_steps=1, progress=False)
-    assert set(r["models"]) == set(COTRANSPORT) and r["config"]["width"] == TINY["width"]
+    assert set(r["models"]) == set(TRAINED) and r["config"]["width"] == TINY["width"]
     for m in r["models"].values():
         lat, cl = m["latency"], m["closed_loop"]
         assert 0 < lat["q1_ms"] <= lat["median_ms"] <= lat["q3_ms"]

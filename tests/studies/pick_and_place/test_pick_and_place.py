@@ -127,16 +127,73 @@ def test_collisions_count_a_contested_grasp_once():
     assert metrics()["pp_collisions"](hand_made_run(hand, np.full(n, 0.3), human, human)) == 0.0
 
 
-def test_idle_time_counts_waiting_after_the_first_action():
-    run = hand_made_run(np.zeros(20), np.zeros(20), np.zeros(20), np.zeros(20))
+def with_phase(run: Run, phase: np.ndarray) -> Run:
     t = run.world["hand/pose"].t_ns
-    phase = np.array([0, 0, 1, 1, 0, 0, 0, 3, 3, 4, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1], dtype=float)
     world = Log.from_streams(
-        [*run.world.streams.values(), Stream("truth/human_phase", t, phase, ("index",))], run.world.events
+        [*run.world.streams.values(), Stream("truth/human_phase", t, phase.astype(float), ("index",))],
+        run.world.events,
     )
-    r = Run(run.config, run.outputs, world)
-    assert metrics()["pp_idle_time_human"](r) == pytest.approx(0.5)  # 5 ticks of 0.1 s; not the first 2
+    return Run(run.config, run.outputs, world)
+
+
+def test_idle_time_counts_from_the_trial_start():
+    run = hand_made_run(np.zeros(20), np.zeros(20), np.zeros(20), np.zeros(20))
+    phase = np.array([0, 0, 1, 1, 0, 0, 0, 3, 3, 4, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1])
+    r = with_phase(run, phase)
+    # 7 ticks of 0.1 s, the 2 before the first move included (the study's definition)
+    assert metrics()["pp_idle_time_human"](r) == pytest.approx(0.7)
     assert np.isnan(metrics()["pp_idle_time_robot"](r))
+
+
+def test_spheres_of_5_cm_radius_collide_when_their_centres_are_closer_than_10_cm():
+    n = 10
+    same = np.full(n, 1)
+    # hand at y = 0, the end effector 1 cm off in x and `gap` in y: centres 9.1, 6.1, 11 cm apart
+    for gap, hit in ((0.09, 1.0), (0.06, 1.0), (0.11, 0.0)):
+        ee = np.full(n, 0.5)
+        ee[4:6] = gap
+        assert metrics()["pp_collisions"](hand_made_run(np.zeros(n), ee, same, same)) == hit
+
+
+def test_collisions_split_by_the_persons_phase_and_sum_to_the_total():
+    n = 30
+    hand, ee = np.zeros(n), np.full(n, 0.5)
+    human = np.full(n, 0)
+    human[10:20], human[20:] = 1, 2
+    robot = human.copy()
+    ee[2:4] = 0.0  # object 0: first overlap while reaching ...
+    ee[6:8] = 0.0  # ... and again while grasping: still the one collision, counted where it began
+    ee[12:14] = 0.0  # object 1: first overlap while the person grasps it
+    ee[24:26] = 0.0  # object 2: first overlap while the person carries it away
+    phase = np.zeros(n, dtype=int)
+    phase[1:5], phase[5:10] = 1, 2  # reach, grasp (object 0)
+    phase[10:12], phase[12:15], phase[15:20] = 1, 2, 3  # reach, grasp, carry (object 1)
+    phase[20:24], phase[24:] = 1, 5  # reach, return (object 2)
+    r = with_phase(hand_made_run(hand, ee, human, robot), phase)
+    m = metrics()
+    split = {k: m[f"pp_collisions_{k}"](r) for k in ("reaching", "grasped", "returning")}
+    assert split == {"reaching": 1.0, "grasped": 1.0, "returning": 1.0}
+    assert sum(split.values()) == m["pp_collisions"](r) == 3.0
+    # without the person's phases the split is unknown, the total is not
+    bare = hand_made_run(hand, ee, human, robot)
+    assert np.isnan(m["pp_collisions_reaching"](bare)) and m["pp_collisions"](bare) == 3.0
+
+
+def test_the_phase_split_sums_to_the_collisions_in_closed_loop():
+    m = metrics()
+    seen = 0.0
+    for p in (1, 2, 3):
+        log = synthesize(participant=p, trial=1, seed=0, ik=False)
+        meta = dict(log.metadata, closed_loop_pipeline="dnf-non-anticipatory")
+        world, human, task = closed_loop_setup(meta, 0)
+        world.ik = False
+        run = run_closed_loop(
+            world, human, make_pipeline("dnf-non-anticipatory"), task, RATE_HZ, 0, MAX_S, meta
+        )
+        parts = [m[f"pp_collisions_{k}"](run) for k in ("reaching", "grasped", "returning")]
+        assert sum(parts) == m["pp_collisions"](run)
+        seen += m["pp_collisions"](run)
+    assert seen > 0  # the check saw collisions
 
 
 def test_rerun_view_has_the_four_fields_over_time_and_the_events(log, tmp_path):
@@ -182,6 +239,7 @@ def test_the_preset_end_to_end_shrunk(tmp_path):
     assert {f["metric"] for f in checked} >= {"pp_collisions", "task_completion_time", "pp_idle_time_robot"}
     design = json.loads((tmp_path / "design.json").read_text())
     assert design["mode"] == "closed" and design["pipelines"] == preset.pipeline_names()
+    assert design["unit"] == "trial"  # paired tests on the trials, as the study's V values imply
     # counterbalanced by parity: odd participants met anticipation first
     from replay.readers import open_log
 
@@ -242,13 +300,17 @@ def test_mixed_model_of_idle_time_recovers_a_known_agent_effect():
     assert res.re_formula == "~C(condition) + C(agent)"
 
 
-def test_anticipation_means_fewer_collisions_in_closed_loop():
+def test_anticipation_means_fewer_collisions_during_the_reach_in_closed_loop():
+    """The study credits its collision result to prediction during the person's reach: counted
+    there, over 20 trials (10 participants x 2), the anticipatory robot collides less often."""
     collisions = {"dnf-anticipatory": 0.0, "dnf-non-anticipatory": 0.0}
-    for p in (1, 2, 3, 4):
-        log = synthesize(participant=p, trial=1, seed=0, ik=False)
-        for name in collisions:
-            world, human, task = closed_loop_setup(dict(log.metadata), 0)
-            world.ik = False
-            run = run_closed_loop(world, human, make_pipeline(name), task, RATE_HZ, 0, MAX_S, log.metadata)
-            collisions[name] += metrics()["pp_collisions"](run)
+    for p in range(1, 11):
+        for trial in (1, 2):
+            log = synthesize(participant=p, trial=trial, seed=0, ik=False)
+            for name in collisions:
+                meta = dict(log.metadata, closed_loop_pipeline=name)
+                world, human, task = closed_loop_setup(meta, 0)
+                world.ik = False
+                run = run_closed_loop(world, human, make_pipeline(name), task, RATE_HZ, 0, MAX_S, meta)
+                collisions[name] += metrics()["pp_collisions_reaching"](run)
     assert collisions["dnf-anticipatory"] < collisions["dnf-non-anticipatory"]
