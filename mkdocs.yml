@@ -73,6 +73,7 @@ nav:
       - replay.pipelines.base: api/pipelines-base.md
       - replay.pipelines.registry: api/pipelines-registry.md
       - replay.scenarios: api/scenarios.md
+      - replay.partner_fit: api/partner-fit.md
       - replay.engine: api/engine.md
       - replay.run: api/run.md
       - replay.batch: api/batch.md

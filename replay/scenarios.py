@@ -49,6 +49,10 @@ class Scenario:
     #: the simulated partner's knobs a study's ``[sensitivity]`` grid may set: knob name -> what it
     #: scales, its unit and its source (one line); ``synthesize(..., partner={knob: value})``
     partner: dict[str, str] = field(default_factory=dict)
+    #: one participant's recorded trials ``[(path, log), ...]`` -> the partner model's parameters
+    #: (name -> ``replay.partner_fit.Estimate``) and the fit's quality (name -> value); None: the
+    #: scenario cannot fit its person to recordings (``replay fit-partner``)
+    fit_partner: Callable[[list[tuple[str, Log]]], tuple[dict[str, Any], dict[str, float]]] | None = None
 
     @property
     def builtin(self) -> bool:

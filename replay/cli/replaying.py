@@ -153,3 +153,24 @@ def _pipeline_params(items: list[str] | None) -> dict[str, Any]:
     from ..pipelines import parse_params
 
     return parse_params(items or [])
+
+
+@commands.command("fit-partner")
+def fit_partner_command(
+    logs: Annotated[list[Path], typer.Argument(help="Recorded trials (files or directories of logs).")],
+    out: Annotated[Path, typer.Option(help="The TOML file the fitted parameters go to.")],
+    scenario: Annotated[
+        str, typer.Option(help="The scenario whose partner model is fitted; default the one the logs name.")
+    ] = "",
+) -> None:
+    """Fit a scenario's simulated person to recorded trials, per participant: each parameter with its
+    standard error, and the fit's quality (residuals, held-out trials)."""
+    from ..atomic import write_text_atomic
+    from ..partner_fit import fit_partner, to_toml
+    from ..report.compare import find_logs
+
+    paths = [p for spec in logs for p in find_logs(spec)]
+    fit = fit_partner(paths, scenario)
+    write_text_atomic(out, to_toml(fit))
+    n = sum(p.trials for p in fit.participants)
+    err.print(f"wrote {out}: {fit.scenario}, {len(fit.participants)} participants, {n} trials", markup=False)

@@ -281,6 +281,13 @@ def closed_loop_setup(metadata: dict, seed: int) -> tuple[ReachingWorld, Reachin
     return ReachingWorld(objects), human, task
 
 
+def _fit(trials: list[tuple[str, Log]]) -> tuple[dict, dict[str, float]]:
+    """The reaching person fitted to recorded trials (``replay.studies.reaching.fit``)."""
+    from .fit import fit
+
+    return fit(trials)
+
+
 #: the scenario as the registry knows it (entry point ``hrc_replay.scenarios``, name "reaching")
 SCENARIO = registry.Scenario(
     "reaching",
@@ -288,4 +295,5 @@ SCENARIO = registry.Scenario(
     synthesize,
     closed_loop_setup,
     partner=PARTNER,
+    fit_partner=_fit,
 )

@@ -1,0 +1,103 @@
+"""The reaching person fitted to recorded trials (``replay fit-partner LOGS --scenario reaching``).
+
+Per trial, the hand's path (``hand/pose``, m, world frame) is fitted by least squares with the
+scenario's own reach model (``replay.motion.reach_path``: a bowed minimum-jerk reach from the rest
+position to the target the ``target`` event names): the start time, the duration and the bow.
+The rest position is the median of the hand's first 0.2 s (the person starts after 0.3 s); the
+sensor noise is the per-axis RMS of the fit's residuals. Trials with a ``change_of_mind`` event
+count toward the probability of changing one's mind and are left out of the other fits (a second,
+superposed reach). Per participant: the mean of the per-trial values with its standard error, and
+the proportion of changed trials with its binomial error.
+
+Quality, per participant: the residuals' RMS (m) and, for each trial left out in turn, the error
+of predicting it from the others: its duration (s), and its path (m, RMS) drawn with the others'
+mean duration and bow from its own fitted start.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from replay.log import Log
+from replay.motion import reach_path
+from replay.partner_fit import Estimate, FitError, mean_estimate, proportion_estimate
+
+REST_S = 0.2  # s of the hand's first samples averaged for its rest position
+
+
+def _objects(log: Log, path: str) -> dict[str, np.ndarray]:
+    desc = log.metadata.get("scenario_description") or {}
+    objects = {k: np.asarray(v, dtype=float) for k, v in (desc.get("objects") or {}).items()}
+    for name, stream in log.streams.items():
+        if name.startswith("objects/") and name.endswith("/pose") and len(stream):
+            objects.setdefault(name.split("/")[1], np.asarray(stream.values[0, :3], dtype=float))
+    if not objects:
+        raise FitError(path, "no objects (neither objects/<id>/pose streams nor the scenario description)")
+    return objects
+
+
+def _trial(path: str, log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """The hand's times (s from the log's start) and positions, the target, and whether the person
+    changed their mind."""
+    hand = log.streams.get("hand/pose")
+    if hand is None or len(hand) < 10:
+        raise FitError(path, "no hand/pose stream (the reaching fit needs the hand's path)")
+    target = next((e for e in log.events if e.kind == "target"), None)
+    if target is None or "object" not in target.data:
+        raise FitError(path, "no target event naming the object reached for (the fit needs the target)")
+    objects = _objects(log, path)
+    goal = objects.get(str(target.data["object"]))
+    if goal is None:
+        raise FitError(path, f"the target event names object {target.data['object']!r}, not in the log")
+    t = (hand.t_ns - hand.t_ns[0]) / 1e9
+    changed = any(e.kind == "change_of_mind" for e in log.events)
+    return t, np.asarray(hand.values[:, :3], dtype=float), goal, changed
+
+
+def _fit_reach(t: np.ndarray, pos: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares (start time s, duration s, bow m) of one reach; also its start position and residuals."""
+    start = np.median(pos[t < REST_S], axis=0) if np.any(t < REST_S) else pos[0]
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return (reach_path(t, start, goal, x[0], max(x[1], 1e-3), x[2]) - pos).ravel()
+
+    guess = np.array([0.45, 1.0, 0.0])
+    res = least_squares(
+        residual, guess, bounds=([0.0, 0.1, -0.3], [float(t[-1]), 10.0, 0.3]), x_scale=[0.1, 0.1, 0.01]
+    )
+    return res.x, start, res.fun.reshape(-1, 3)
+
+
+def fit(trials: list[tuple[str, Log]]) -> tuple[dict[str, Estimate], dict[str, float]]:
+    """One participant's reaching style from their trials (``Scenario.fit_partner``)."""
+    parsed = [(path, *_trial(path, log)) for path, log in trials]
+    straight = [(path, t, pos, goal) for path, t, pos, goal, changed in parsed if not changed]
+    params: dict[str, Estimate] = {
+        "p_change": proportion_estimate(sum(c for *_, c in parsed), len(parsed)),
+    }
+    if not straight:
+        return params, {}
+    fits = [(_fit_reach(t, pos, goal), t, pos, goal) for _, t, pos, goal in straight]
+    durations = [x[1] for (x, _, _), *_ in fits]
+    bows = [x[2] for (x, _, _), *_ in fits]
+    residuals = np.concatenate([r for (_, _, r), *_ in fits])
+    params["duration_s"] = mean_estimate(durations)
+    params["curvature"] = mean_estimate(bows)
+    params["noise_m"] = mean_estimate([float(np.sqrt(np.mean(r**2))) for (_, _, r), *_ in fits])
+    quality = {"residual_rms_m": float(np.sqrt(np.mean(residuals**2))), "trials_fitted": float(len(fits))}
+    if len(fits) > 1:  # each trial predicted from the others
+        dur_err, path_err = [], []
+        for i, ((x, start, _), t, pos, goal) in enumerate(fits):
+            others = [j for j in range(len(fits)) if j != i]
+            d = float(np.mean([durations[j] for j in others]))
+            c = float(np.mean([bows[j] for j in others]))
+            dur_err.append(abs(d - x[1]))
+            pred = reach_path(t, start, goal, x[0], d, c)
+            path_err.append(float(np.sqrt(np.mean(np.sum((pred - pos) ** 2, axis=1)))))
+        quality["heldout_duration_abs_err_s"] = float(np.mean(dur_err))
+        quality["heldout_path_rms_m"] = float(np.mean(path_err))
+    return params, quality
+
+
+__all__ = ["fit"]
