@@ -283,9 +283,10 @@ def run_sensitivity(
     import json
     import sys
 
+    import pandas as pd
+
     from .atomic import write_text_atomic
     from .report import findings
-    from .report.compare import pooled_values
 
     assert s.sensitivity is not None
     grid = s.sensitivity
@@ -303,7 +304,7 @@ def run_sensitivity(
         how = {"executor": executor, "workers": workers, "scheduler": scheduler, "progress": progress}
         design = {**_design(s, p, t, {}), "partner": setting}
         summary_path, _ = _compare(s, logs, folder, design, params, how, report=False)
-        values = pooled_values(folder, list(s.findings))
+        values = pd.read_parquet(folder / "metrics.parquet")  # for a finding that pools the runs
         checked = findings.check_all(list(s.findings), json.loads(summary_path.read_text()), values)
         rows.append(
             {

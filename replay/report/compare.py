@@ -258,14 +258,20 @@ def _closed_rate(logs: Sequence[Path], scenario: str = "") -> float:
 def write_summary(out: str | Path) -> dict[str, Any]:
     """Compute ``summary.json`` (every metric's cells, tests and contrasts) from stored results only,
     write it, and return it."""
+    return _write_summary(Path(out), *_stored(Path(out)))
+
+
+def _stored(d: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """A comparison's stored results: its long metrics table and its design."""
+    if not (d / "metrics.parquet").is_file():
+        raise FileNotFoundError(f"{d}: no metrics.parquet (run `replay compare` first)")
+    return pd.read_parquet(d / "metrics.parquet"), _design_of(d)
+
+
+def _write_summary(d: Path, df: pd.DataFrame, design: dict[str, Any]) -> dict[str, Any]:
     from .contrasts import contrasts, recorded_only
     from .summary import summarise
 
-    d = Path(out)
-    if not (d / "metrics.parquet").is_file():
-        raise FileNotFoundError(f"{d}: no metrics.parquet (run `replay compare` first)")
-    df = pd.read_parquet(d / "metrics.parquet")
-    design = _design_of(d)
     _reload_plugins(design)
     info = {**design.get("metric_info", {}), **{m.name: _info(m) for m in metrics().values()}}
     analysis = str(design.get("analysis", "auto"))
@@ -292,9 +298,8 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
     from .summary import per_unit
 
     d = Path(out)
-    summary = write_summary(d)
-    df = pd.read_parquet(d / "metrics.parquet")
-    design = _design_of(d)
+    df, design = _stored(d)
+    summary = _write_summary(d, df, design)
     unit = str(design.get("unit", "participant"))
     recorded = summary["recorded_only"]
     figures: dict[str, bytes] = {}
@@ -313,7 +318,7 @@ def build_report(out: str | Path) -> tuple[Path, Path]:
                 figures[f"{name}-dist.png"] = distribution_figure(name, df, summary["pipelines"])
     refs = _references(design, summary)
     return write_documents(
-        d, design, summary, figures, refs, _questionnaire(d), _sections(d, design, summary)
+        d, design, summary, figures, refs, _questionnaire(d), _sections(d, design, summary, df)
     )
 
 
@@ -336,7 +341,7 @@ def _one_value_per_unit(df: pd.DataFrame, metric: str, unit: str) -> bool:
     return bool(sub.groupby([sub[unit].astype(str), "pipeline"]).size().max() <= 1)
 
 
-def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
+def _sections(d: Path, design: dict, summary: dict, df: pd.DataFrame) -> list[list[str]]:
     """A study's extra sections: notes on the design, the mixed model, the sections its training step
     named (``design["sections"]``: a title and a Markdown file in the comparison's folder), its
     findings checked."""
@@ -355,7 +360,7 @@ def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
             body = [ln for ln in path.read_text().splitlines() if not ln.startswith("# ")]
             out.append(["", f"## {extra['title']}", "", *body])
     if design.get("findings"):
-        checked = findings.check_all(design["findings"], summary, pooled_values(d, design["findings"]))
+        checked = findings.check_all(design["findings"], summary, df)
         grid = _sensitivity(d, design)
         if grid is not None:
             checked = findings.with_sensitivity(checked, grid)
@@ -363,13 +368,6 @@ def _sections(d: Path, design: dict, summary: dict) -> list[list[str]]:
         out.append(findings.markdown(checked))
         out.append(findings.sensitivity_markdown(checked, grid, design.get("sensitivity_note", "")))
     return out
-
-
-def pooled_values(d: Path, found: list[dict[str, Any]]) -> pd.DataFrame | None:
-    """The long metrics table, when a finding pools runs (``replay.report.findings``)."""
-    if not any(f.get("pooled") for f in found) or not (d / "metrics.parquet").is_file():
-        return None
-    return pd.read_parquet(d / "metrics.parquet")
 
 
 def _sensitivity(d: Path, design: dict) -> dict[str, Any] | None:
