@@ -267,15 +267,11 @@ def bag_ok(tmp_path_factory, log4):
 
 
 def ros1_chunks(path):
-    """Per chunk: (position, Counter of its (topic, time) pairs), via rosbags' reader of the index."""
-    with Ros1Reader(path) as r:
-        topics = {c.id: c.topic for c in r.connections}
-        per: dict[int, Counter] = {c.pos: Counter() for c in r.chunk_infos}
-        for cid, entries in r.indexes.items():
-            for e in entries:
-                per[e.chunk_pos][(topics[cid], e.time)] += 1
-    assert len(per) >= 5
-    return sorted(per.items())
+    """Per chunk (at least five): (position, Counter of its (topic, time) pairs), via rosbags'
+    reader of the index."""
+    chunks = ros1_chunks_any(path)
+    assert len(chunks) >= 5
+    return chunks
 
 
 def _pairs(counter):
@@ -381,6 +377,7 @@ def test_ros1_cut_inside_its_only_chunk_keeps_the_messages_before_the_cut(tmp_pa
 
 
 def ros1_chunks_any(path):
+    """Per chunk: (position, Counter of its (topic, time) pairs), via rosbags' reader of the index."""
     with Ros1Reader(path) as r:
         topics = {c.id: c.topic for c in r.connections}
         per: dict[int, Counter] = {c.pos: Counter() for c in r.chunk_infos}

@@ -16,9 +16,12 @@ mean duration and bow from its own fitted start.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.optimize import least_squares
 
+from replay.engine import scenario_from_log
 from replay.log import Log
 from replay.motion import reach_path
 from replay.partner_fit import Estimate, FitError, mean_estimate, proportion_estimate
@@ -26,12 +29,24 @@ from replay.partner_fit import Estimate, FitError, mean_estimate, proportion_est
 REST_S = 0.2  # s of the hand's first samples averaged for its rest position
 
 
+@dataclass(frozen=True)
+class _Reach:
+    """One trial's fitted reach: start time (s), duration (s), bow (m), the rest position it starts
+    from, the residuals (N, 3; m), and the data it was fitted to."""
+
+    t0: float
+    duration: float
+    bow: float
+    start: np.ndarray
+    residuals: np.ndarray
+    t: np.ndarray
+    pos: np.ndarray
+    goal: np.ndarray
+
+
 def _objects(log: Log, path: str) -> dict[str, np.ndarray]:
-    desc = log.metadata.get("scenario_description") or {}
-    objects = {k: np.asarray(v, dtype=float) for k, v in (desc.get("objects") or {}).items()}
-    for name, stream in log.streams.items():
-        if name.startswith("objects/") and name.endswith("/pose") and len(stream):
-            objects.setdefault(name.split("/")[1], np.asarray(stream.values[0, :3], dtype=float))
+    """Object positions (m, world frame) as a pipeline sees them (``scenario_from_log``)."""
+    objects = {k: np.asarray(v, dtype=float) for k, v in scenario_from_log(log)["objects"].items()}
     if not objects:
         raise FitError(path, "no objects (neither objects/<id>/pose streams nor the scenario description)")
     return objects
@@ -55,8 +70,8 @@ def _trial(path: str, log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray, boo
     return t, np.asarray(hand.values[:, :3], dtype=float), goal, changed
 
 
-def _fit_reach(t: np.ndarray, pos: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Least-squares (start time s, duration s, bow m) of one reach; also its start position and residuals."""
+def _fit_reach(t: np.ndarray, pos: np.ndarray, goal: np.ndarray) -> _Reach:
+    """Least-squares start time, duration and bow of one reach from its rest position."""
     start = np.median(pos[t < REST_S], axis=0) if np.any(t < REST_S) else pos[0]
 
     def residual(x: np.ndarray) -> np.ndarray:
@@ -66,35 +81,39 @@ def _fit_reach(t: np.ndarray, pos: np.ndarray, goal: np.ndarray) -> tuple[np.nda
     res = least_squares(
         residual, guess, bounds=([0.0, 0.1, -0.3], [float(t[-1]), 10.0, 0.3]), x_scale=[0.1, 0.1, 0.01]
     )
-    return res.x, start, res.fun.reshape(-1, 3)
+    t0, duration, bow = (float(v) for v in res.x)
+    return _Reach(t0, duration, bow, start, res.fun.reshape(-1, 3), t, pos, goal)
+
+
+def _rms(r: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(r**2)))
 
 
 def fit(trials: list[tuple[str, Log]]) -> tuple[dict[str, Estimate], dict[str, float]]:
     """One participant's reaching style from their trials (``Scenario.fit_partner``)."""
-    parsed = [(path, *_trial(path, log)) for path, log in trials]
-    straight = [(path, t, pos, goal) for path, t, pos, goal, changed in parsed if not changed]
+    parsed = [_trial(path, log) for path, log in trials]
     params: dict[str, Estimate] = {
-        "p_change": proportion_estimate(sum(c for *_, c in parsed), len(parsed)),
+        "p_change": proportion_estimate(sum(changed for *_, changed in parsed), len(parsed)),
     }
-    if not straight:
+    reaches = [_fit_reach(t, pos, goal) for t, pos, goal, changed in parsed if not changed]
+    if not reaches:
         return params, {}
-    fits = [(_fit_reach(t, pos, goal), t, pos, goal) for _, t, pos, goal in straight]
-    durations = [x[1] for (x, _, _), *_ in fits]
-    bows = [x[2] for (x, _, _), *_ in fits]
-    residuals = np.concatenate([r for (_, _, r), *_ in fits])
-    params["duration_s"] = mean_estimate(durations)
-    params["curvature"] = mean_estimate(bows)
-    params["noise_m"] = mean_estimate([float(np.sqrt(np.mean(r**2))) for (_, _, r), *_ in fits])
-    quality = {"residual_rms_m": float(np.sqrt(np.mean(residuals**2))), "trials_fitted": float(len(fits))}
-    if len(fits) > 1:  # each trial predicted from the others
+    params["duration_s"] = mean_estimate([r.duration for r in reaches])
+    params["curvature"] = mean_estimate([r.bow for r in reaches])
+    params["noise_m"] = mean_estimate([_rms(r.residuals) for r in reaches])
+    quality = {
+        "residual_rms_m": _rms(np.concatenate([r.residuals for r in reaches])),
+        "trials_fitted": float(len(reaches)),
+    }
+    if len(reaches) > 1:  # each trial predicted from the others
         dur_err, path_err = [], []
-        for i, ((x, start, _), t, pos, goal) in enumerate(fits):
-            others = [j for j in range(len(fits)) if j != i]
-            d = float(np.mean([durations[j] for j in others]))
-            c = float(np.mean([bows[j] for j in others]))
-            dur_err.append(abs(d - x[1]))
-            pred = reach_path(t, start, goal, x[0], d, c)
-            path_err.append(float(np.sqrt(np.mean(np.sum((pred - pos) ** 2, axis=1)))))
+        for i, r in enumerate(reaches):
+            others = reaches[:i] + reaches[i + 1 :]
+            d = float(np.mean([o.duration for o in others]))
+            c = float(np.mean([o.bow for o in others]))
+            dur_err.append(abs(d - r.duration))
+            pred = reach_path(r.t, r.start, r.goal, r.t0, d, c)
+            path_err.append(float(np.sqrt(np.mean(np.sum((pred - r.pos) ** 2, axis=1)))))
         quality["heldout_duration_abs_err_s"] = float(np.mean(dur_err))
         quality["heldout_path_rms_m"] = float(np.mean(path_err))
     return params, quality
