@@ -70,6 +70,12 @@ class Job:
     mapping: str = ""
     #: closed loop: the scenario (name or spec) to re-simulate instead of the one the log names
     scenario: str = ""
+    #: hand-over (closed loop only): replay the log for ``from_s`` seconds, then continue it in closed
+    #: loop (``replay.handover``); None: re-simulate the log's synthetic participant from the start
+    from_s: float | None = None
+    #: hand-over: the partner file (``replay fit-partner``) whose fitted person continues the log;
+    #: given alone, the hand-over is at 0 s
+    partner: str = ""
 
     def __post_init__(self) -> None:
         from .plugins import resolve
@@ -82,6 +88,26 @@ class Job:
         object.__setattr__(self, "plugins", tuple(self.plugins))
         object.__setattr__(self, "mapping", str(self.mapping or ""))
         object.__setattr__(self, "scenario", resolve(self.scenario) if self.scenario else "")
+        object.__setattr__(self, "partner", str(self.partner or ""))
+        if self.partner and self.from_s is None:
+            object.__setattr__(self, "from_s", 0.0)
+        if self.from_s is not None:
+            if self.mode != "closed":
+                raise ValueError("a hand-over (--from, --partner) goes with the closed loop")
+            object.__setattr__(self, "from_s", float(self.from_s))
+
+    @property
+    def hand_over(self) -> bool:
+        """Whether the job replays its log and then hands over (``from_s`` or ``partner`` given)."""
+        return self.from_s is not None
+
+    def inputs(self) -> list[str]:
+        """The files the job reads: its log, and its mapping and partner file where given."""
+        return [
+            self.log,
+            *([self.mapping] if self.mapping else []),
+            *([self.partner] if self.partner else []),
+        ]
 
     def sources(self) -> list[dict]:
         """Provenance of the plugins this job runs: each spec with its source file's sha256 and
@@ -120,6 +146,9 @@ class Job:
             spec["mapping"] = _input_digest(self.mapping)
         if self.scenario:
             spec["scenario"] = as_given(self.scenario)
+        if self.hand_over:
+            spec["from_s"] = self.from_s
+            spec["partner"] = _input_digest(self.partner) if self.partner else ""
         text = json.dumps(spec, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -162,11 +191,14 @@ def plan(
     plugins: Sequence[str] = (),
     mapping: str | Path | None = None,
     scenario: str = "",
+    from_s: float | None = None,
+    partner: str | Path = "",
 ) -> list[Job]:
     """Every (log, pipeline, seed) combination, sorted by log path, pipeline name, seed;
     ``params[pipeline]`` are that pipeline's parameters (a trained model's path, say);
     ``rate_hz`` is one rate or one per log (by path as given); ``plugins`` are the modules every
-    job's worker loads first; ``mapping`` the TOML every log is read through."""
+    job's worker loads first; ``mapping`` the TOML every log is read through; ``from_s`` and
+    ``partner`` make every closed-loop job a hand-over (see :class:`Job`)."""
     params = params or {}
     rates = {str(k): v for k, v in rate_hz.items()} if isinstance(rate_hz, Mapping) else {}
     return [
@@ -181,6 +213,8 @@ def plan(
             tuple(plugins),
             str(mapping or ""),
             scenario,
+            from_s,
+            str(partner or ""),
         )
         for log in sorted({str(p) for p in logs})
         for name in sorted(set(pipelines))
@@ -232,6 +266,8 @@ def replay_job(job: Job) -> Run:
     log = prepared.log
     if job.mode == "open":
         return run_open_loop(log, pipeline, prepared.rate_hz, job.seed, vectorised=job.vectorised)
+    if job.hand_over:
+        return _hand_over_job(job, log, pipeline)
     from .scenarios import closed_loop_for
 
     meta = dict(log.metadata)
@@ -251,14 +287,46 @@ def replay_job(job: Job) -> Run:
     )
 
 
+def _hand_over_job(job: Job, log: Any, pipeline: Any) -> Run:
+    """A hand-over job: the log replayed for ``job.from_s`` seconds, then continued by its
+    scenario's world and the fitted (or the scenario's own) person against the pipeline."""
+    from .handover import run_hand_over
+    from .partner_fit import partner_for
+    from .run import sha256_file
+    from .scenarios import get_scenario, scenarios
+
+    name = job.scenario or str(log.metadata.get("scenario", ""))
+    scen = get_scenario(name) if job.scenario else scenarios().get(name)
+    if scen is None or scen.hand_over is None:
+        offered = ", ".join(k for k, v in scenarios().items() if v.hand_over is not None)
+        raise ValueError(
+            f"a hand-over needs a log of a scenario that can rebuild its world from a log ({offered}), "
+            f"not {name or 'a log without a scenario'!r}"
+        )
+    partner = partner_for(job.partner, dict(log.metadata), scen.name) if job.partner else None
+    return run_hand_over(
+        log,
+        pipeline,
+        scen.hand_over,
+        float(job.from_s or 0.0),
+        rate_hz=job.rate_hz or scen.rate_hz,
+        seed=job.seed,
+        max_s=scen.max_s,
+        partner=partner,
+        partner_sha256=sha256_file(job.partner) if job.partner else "",
+    )
+
+
 def save_job(run: Run, job: Job, folder: str | Path) -> Path:
-    """``save_run`` of a job's run: its log and mapping as inputs, its plugins' provenance."""
+    """``save_run`` of a job's run: its log, mapping and partner file as inputs (with their sha256),
+    its plugins' provenance, and where it handed over."""
     from .run import save_run
 
     sources = job.sources()
-    inputs = [job.log, *([job.mapping] if job.mapping else [])]
     extra = {**({"plugins": sources} if sources else {}), **({"mapping": job.mapping} if job.mapping else {})}
-    return save_run(run, folder, inputs=inputs, extra=extra or None)
+    if job.hand_over:
+        extra["hand_over"] = {"from_s": job.from_s, "partner": Path(job.partner).name if job.partner else ""}
+    return save_run(run, folder, inputs=job.inputs(), extra=extra or None)
 
 
 def run_job(
@@ -304,7 +372,7 @@ def _finished(job: Job, key: str, folder: Path, input_sha: str) -> JobResult | N
             manifest["inputs"]
             == {
                 Path(job.log).name: input_sha,
-                **({Path(job.mapping).name: _input_digest(job.mapping)} if job.mapping else {}),
+                **{Path(p).name: _input_digest(p) for p in job.inputs()[1:]},
             }
             and manifest["config"] == expected
             and manifest["version"] == __version__

@@ -241,6 +241,29 @@ class HumanModel(Protocol[ActionT]):
     def act(self, t_ns: int, obs: Observation) -> ActionT: ...
 
 
+def closed_steps(
+    world: World, human: HumanModel, pipeline: Pipeline, state: Any, dt: int, n_max: int
+) -> tuple[dict[str, list[np.ndarray]], list[int], list[tuple[Intent, Command]], Any]:
+    """At most ``n_max`` ticks of the closed loop from ``state``, in the fixed order observe, human,
+    pipeline, step; stops at the tick where the world is done. Returns the observed rows by stream,
+    the ticks (ns), the pipeline's (intent, command) per tick and the last state."""
+    rows: dict[str, list[np.ndarray]] = {}
+    ticks: list[int] = []
+    intents: list[tuple[Intent, Command]] = []
+    for _ in range(n_max):
+        obs = world.observe(state)
+        for name, v in obs.values.items():
+            rows.setdefault(name, []).append(np.asarray(v, dtype=np.float64))
+        ticks.append(obs.t_ns)
+        action = human.act(obs.t_ns, obs)
+        intent, cmd = pipeline.step(obs.t_ns, obs)
+        intents.append((intent, cmd))
+        if world.done(state):
+            break
+        state = world.step(state, cmd, action, dt)
+    return rows, ticks, intents, state
+
+
 def run_closed_loop(
     world: World,
     human: HumanModel,
@@ -265,22 +288,7 @@ def run_closed_loop(
     pipeline.reset(ctx)
     goals = tuple(scenario.get("objects", {}))
     n_max = int(max_s * 1e9 // dt) + 1
-    rows: dict[str, list[np.ndarray]] = {}
-    ticks: list[int] = []
-    intents: list[tuple[Intent, Command]] = []
-    t = 0
-    for _ in range(n_max):
-        obs = world.observe(state)
-        t = obs.t_ns
-        for name, v in obs.values.items():
-            rows.setdefault(name, []).append(np.asarray(v, dtype=np.float64))
-        ticks.append(t)
-        action = human.act(t, obs)
-        intent, cmd = pipeline.step(t, obs)
-        intents.append((intent, cmd))
-        if world.done(state):
-            break
-        state = world.step(state, cmd, action, dt)
+    rows, ticks, intents, state = closed_steps(world, human, pipeline, state, dt, n_max)
     tk = np.asarray(ticks, dtype=np.int64)
     rec = _Recorder(tk, goals)
     for i, (intent, cmd) in enumerate(intents):

@@ -127,6 +127,35 @@ def to_toml(fit: PartnerFit) -> str:
     return "\n".join(lines) + "\n"
 
 
+def partner_for(path: str | Path, metadata: dict, scenario: str = "") -> dict[str, float]:
+    """The fitted parameters (name -> value) of the participant a log's ``metadata`` names, from a
+    partner file ``replay fit-partner`` wrote; a file of one participant serves any log. A
+    ``FitError`` names the file and the problem (not a partner file, another scenario, no such
+    participant)."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise FitError(path, f"not a readable partner file ({' '.join(str(exc).split())})") from None
+    people = data.get("participant")
+    if not isinstance(people, dict) or not people:
+        raise FitError(path, 'no [participant."<id>"] tables: not a file `replay fit-partner` wrote')
+    if scenario and data.get("scenario") not in ("", None, scenario):
+        raise FitError(path, f"fitted for scenario {data.get('scenario')!r}, not {scenario!r}")
+    who = str(metadata.get("participant", ""))
+    if who not in people:
+        if len(people) != 1:
+            known = ", ".join(sorted(people, key=lambda p: (len(p), p)))
+            raise FitError(path, f"no fit for participant {who!r} of the log (fitted: {known})")
+        who = next(iter(people))
+    params = {}
+    for name, v in people[who].items():
+        if isinstance(v, dict) and "value" in v:
+            params[name] = float(v["value"])
+    return params
+
+
 __all__ = [
     "Estimate",
     "FitError",
@@ -134,6 +163,7 @@ __all__ = [
     "PartnerFit",
     "fit_partner",
     "mean_estimate",
+    "partner_for",
     "proportion_estimate",
     "to_toml",
 ]

@@ -10,6 +10,7 @@ from .log import Log
 
 if TYPE_CHECKING:
     from .engine import HumanModel, World
+    from .handover import HandOverSetup
 from .plugins import PluginError, Registry, call_plugin, is_ours
 
 
@@ -53,6 +54,12 @@ class Scenario:
     #: (name -> ``replay.partner_fit.Estimate``) and the fit's quality (name -> value); None: the
     #: scenario cannot fit its person to recordings (``replay fit-partner``)
     fit_partner: Callable[[list[tuple[str, Log]]], tuple[dict[str, Any], dict[str, float]]] | None = None
+    #: a recording's world and person at a tick, to continue it in closed loop
+    #: (``replay.handover.HandOverSetup``: ``replay run --closed-loop --from S``); None: not offered
+    hand_over: HandOverSetup | None = None
+    #: replay fidelity: the world streams a re-simulation is compared with the recording on, each
+    #: with how many leading columns (3: a position in m, or a force in N) -> ``replay fidelity``
+    fidelity: dict[str, int] = field(default_factory=dict)
 
     @property
     def builtin(self) -> bool:

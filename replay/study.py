@@ -19,6 +19,7 @@ trials, ``scenario``, ``participants`` and ``trials``::
     [[pipelines]] name, params       # params: a table passed to the pipeline's factory
     [analysis] kind, unit, [analysis.mixed_model] title, factor, metrics
     [sensitivity] participants, trials, partner = {knob = [values, ...]}
+    [hand_over] partner, from_s, recorded_pipeline        # loop = "closed" only
     [training] step, participants, trials
     [[references]] metric, pipeline, published, source
     [[findings]] claim, metric, pipeline, rank | above | below | above_metric, pipelines,
@@ -110,6 +111,18 @@ class Sensitivity:
 
 
 @dataclass(frozen=True)
+class HandOverSpec:
+    """A closed loop that replays each log for ``from_s`` seconds and then hands over to the person
+    fitted in ``partner`` (a ``replay fit-partner`` file, relative to the study file; "" for the
+    scenario's own simulated one); ``recorded_pipeline``, the controller that drove the recorded
+    robot, gives the report its replay fidelity."""
+
+    partner: str = ""
+    from_s: float = 0.0
+    recorded_pipeline: str = ""
+
+
+@dataclass(frozen=True)
 class Logs:
     """The user's own logs: a glob and the mapping that reads them (both as written in the file)."""
 
@@ -142,6 +155,7 @@ class Study:
     findings: tuple[dict[str, Any], ...] = ()
     notes: tuple[str, ...] = ()
     sensitivity: Sensitivity | None = None
+    hand_over: HandOverSpec | None = None
     #: the file it was read from (not part of the design: a copy elsewhere is the same study)
     source: Path | None = field(default=None, compare=False)
 
@@ -247,7 +261,7 @@ def _toml_name(v: Any) -> str:
 TOP_KEYS = (
     "name", "summary", "scenario", "loop", "participants", "trials", "first_trial", "condition",
     "seeds", "order", "logs", "pipelines", "metrics", "analysis", "training", "references",
-    "findings", "notes", "sensitivity",
+    "findings", "notes", "sensitivity", "hand_over",
 )  # fmt: skip
 FINDING_KEYS = (
     "claim", "metric", "pipeline", "rank", "above", "below", "above_metric", "pipelines",
@@ -300,8 +314,21 @@ def study_from_dict(data: dict[str, Any], source: str = "<study>", path: Path | 
         findings=tuple(_finding(source, i, f) for i, f in enumerate(top.tables("findings"), 1)),
         notes=top.texts("notes"),
         sensitivity=_sensitivity(source, top.get("sensitivity", dict), logs is not None, "findings" in data),
+        hand_over=_hand_over(source, top.get("hand_over", dict), data.get("loop", "open")),
         source=path,
     )
+
+
+def _hand_over(source: str, table: dict[str, Any] | None, loop: str) -> HandOverSpec | None:
+    if table is None:
+        return None
+    c = _Checker(source, table, "hand_over", ("partner", "from_s", "recorded_pipeline"))
+    if loop != "closed":
+        raise StudyError(source, "hand_over", 'continues logs in closed loop: it needs loop = "closed"')
+    from_s = c.get("from_s", (int, float), 0.0)
+    if from_s < 0:
+        raise c.fail("from_s", f"must be 0 or more seconds, not {from_s}")
+    return HandOverSpec(c.text("partner"), float(from_s), c.text("recorded_pipeline"))
 
 
 def _logs(source: str, table: dict[str, Any] | None) -> Logs | None:

@@ -212,8 +212,21 @@ def _compare(
         scenario=s.spec(s.scenario) if s.closed_loop and (s.logs or is_spec(s.scenario)) else "",
         mapping=mapping,
         report=report,
+        **_hand_over_args(s),
         **how,
     )
+
+
+def _hand_over_args(s: Study) -> dict[str, Any]:
+    """``run_comparison``'s hand-over arguments from the study's ``[hand_over]`` (paths from its folder)."""
+    h = s.hand_over
+    if h is None:
+        return {}
+    return {
+        "from_s": h.from_s,
+        "partner": str((s.folder / h.partner).resolve()) if h.partner else None,
+        "recorded_pipeline": s.spec(h.recorded_pipeline),
+    }
 
 
 def _design(s: Study, n_p: int, n_t: int, trained: dict[str, Any]) -> dict[str, Any]:

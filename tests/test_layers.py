@@ -11,9 +11,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = {
-    "__init__.py", "__main__.py", "atomic.py", "batch.py", "engine.py", "kinematics.py", "log.py",
-    "motion.py", "partner_fit.py", "plugins.py", "prepare.py", "run.py", "scaffold.py", "scenarios.py",
-    "stats.py", "study.py", "study_run.py",
+    "__init__.py", "__main__.py", "atomic.py", "batch.py", "engine.py", "fidelity.py", "handover.py",
+    "kinematics.py", "log.py", "motion.py", "partner_fit.py", "plugins.py", "prepare.py", "run.py",
+    "scaffold.py", "scenarios.py", "stats.py", "study.py", "study_run.py",
 }  # fmt: skip
 FOLDERS = {
     "bench", "cli", "features", "labeling", "learn", "metrics", "pipelines", "readers", "report",

@@ -39,6 +39,28 @@ def compare(
     closed_loop: Annotated[
         bool, typer.Option("--closed-loop", help="Re-simulate the world instead.")
     ] = False,
+    from_s: Annotated[
+        float | None,
+        typer.Option(
+            "--from",
+            help="With --closed-loop: replay each log for S seconds with its recorded robot, then hand over "
+            "to the world rebuilt from the log (see --partner).",
+        ),
+    ] = None,
+    partner: Annotated[
+        Path | None,
+        typer.Option(
+            help="With --closed-loop: the partner file (replay fit-partner) whose fitted people continue "
+            "the logs (a hand-over at --from, default 0 s)."
+        ),
+    ] = None,
+    recorded_pipeline: Annotated[
+        str | None,
+        typer.Option(
+            help="With --closed-loop: the controller that drove the recorded robot; the report then gives "
+            "the replay fidelity (each log re-simulated with it, against the recording)."
+        ),
+    ] = None,
     executor: Executor = "serial",
     workers: Annotated[int, typer.Option(help="Dask workers for a local cluster.")] = 2,
     scheduler: Annotated[str | None, typer.Option(help="Address of a running Dask scheduler.")] = None,
@@ -96,6 +118,8 @@ def compare(
         raise ValueError(f"--executor must be serial or dask, not {executor!r}")
     if preset and study:
         raise ValueError("compare takes --preset or --study, not both")
+    if (preset or study) and (from_s is not None or partner or recorded_pipeline):
+        raise ValueError("a study's hand-over is its file's [hand_over] table, not --from/--partner")
     if sensitivity is not None and not (preset or study):
         raise ValueError("--sensitivity/--no-sensitivity go with --preset or --study")
     if preset or study:
@@ -131,6 +155,9 @@ def compare(
             scenario=scenario if closed_loop and scenario else "",
             mapping=mapping,
             rate_hz=rate,
+            from_s=from_s,
+            partner=partner,
+            recorded_pipeline=recorded_pipeline or "",
         )
     err.print(f"wrote {md} and {page}", markup=False)
     _job_errors(out)

@@ -129,24 +129,58 @@ def run(
             "--param", "-P", help="A pipeline parameter as NAME=VALUE (repeatable), e.g. model=rf.skops."
         ),
     ] = None,
+    closed_loop: Annotated[
+        bool,
+        typer.Option(
+            "--closed-loop",
+            help="Continue the log in its scenario's world against the pipeline (see --from, --partner).",
+        ),
+    ] = False,
+    from_s: Annotated[
+        float | None,
+        typer.Option(
+            "--from",
+            help="With --closed-loop: replay the recording for S seconds (the recorded robot), then hand "
+            "over to the world rebuilt from the log at S. Without --from and --partner, the log's "
+            "synthetic participant is re-simulated from the start.",
+        ),
+    ] = None,
+    partner: Annotated[
+        Path | None,
+        typer.Option(
+            help="With --closed-loop: the partner file (replay fit-partner) whose fitted person continues "
+            "the log; default the scenario's own simulated participant."
+        ),
+    ] = None,
 ) -> None:
-    """Replay a log through a pipeline (open loop) and save the run with its manifest."""
+    """Replay a log through a pipeline (open loop) and save the run with its manifest; with
+    --closed-loop, re-simulate it, or replay it up to --from S and hand over to the closed loop."""
     from ..batch import Job, replay_job, save_job
     from ..pipelines import find_pipeline
 
     find_pipeline(pipeline)  # a misspelt name or spec is reported as given, before it is made absolute
+    if (from_s is not None or partner is not None) and not closed_loop:
+        raise ValueError("--from and --partner go with --closed-loop")
+    if partner is not None and not partner.is_file():
+        raise FileNotFoundError(f"{partner}: no such partner file (write one with `replay fit-partner`)")
     job = Job(
         str(log),
         pipeline,
         seed,
         rate or 0.0,
         tuple(_pipeline_params(param).items()),
+        mode="closed" if closed_loop else "open",
         plugins=load_plugins(),
         mapping=str(mapping or ""),
+        from_s=from_s,
+        partner=str(partner or ""),
     )
     result = replay_job(job)
     manifest = save_job(result, job, out)
-    err.print(f"wrote {out}: {len(result.outputs['intent/probs'])} ticks; manifest {manifest}", markup=False)
+    ticks = len(result.outputs["intent/probs"])
+    handed = result.outputs.metadata.get("hand_over_s")
+    at = f", handed over at {handed:.3f} s" if handed is not None else ""
+    err.print(f"wrote {out}: {ticks} ticks{at}; manifest {manifest}", markup=False)
 
 
 def _pipeline_params(items: list[str] | None) -> dict[str, Any]:
@@ -174,3 +208,56 @@ def fit_partner_command(
     write_text_atomic(out, to_toml(fit))
     n = sum(p.trials for p in fit.participants)
     err.print(f"wrote {out}: {fit.scenario}, {len(fit.participants)} participants, {n} trials", markup=False)
+
+
+@commands.command("fidelity")
+def fidelity_command(
+    logs: Annotated[list[Path], typer.Argument(help="Recorded trials (files or directories of logs).")],
+    pipeline: PipelineOpt,
+    partner: Annotated[
+        Path | None,
+        typer.Option(
+            help="The partner file (replay fit-partner); default the scenario's own simulated person."
+        ),
+    ] = None,
+    from_s: Annotated[
+        float, typer.Option("--from", help="Hand over at S seconds (0: re-simulate it all).")
+    ] = 0.0,
+    seed: Annotated[int, typer.Option(help="Seed of the re-simulation.")] = 0,
+    out: Annotated[
+        Path | None, typer.Option(help="A JSON file for every log's figures and the summary.")
+    ] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the JSON instead of a table.")] = False,
+) -> None:
+    """Replay fidelity: re-simulate each recording with the controller that drove it (--pipeline) and
+    its fitted person, and compare: each stream's RMS error, the duration, and the metrics."""
+    from rich.progress import track
+
+    from ..atomic import write_text_atomic
+    from ..fidelity import fidelity_summary, replay_fidelity
+    from ..report.compare import find_logs
+
+    if partner is not None and not partner.is_file():
+        raise FileNotFoundError(f"{partner}: no such partner file (write one with `replay fit-partner`)")
+    paths = [p for spec in logs for p in find_logs(spec)]
+    rows = [
+        replay_fidelity(p, pipeline, partner, from_s, seed=seed)
+        for p in track(paths, description="re-simulating", console=err, transient=True)
+    ]
+    result = {"logs": rows, "summary": fidelity_summary(rows)}
+    text = json.dumps(result, indent=1, sort_keys=True, default=float) + "\n"
+    if out is not None:
+        write_text_atomic(out, text)
+    if json_out:
+        print(text, end="")
+        return
+    from rich.table import Table
+
+    for scen, s in result["summary"].items():
+        t = Table("figure", "median over logs", title=f"{scen}: {s['logs']} logs, hand-over at {from_s} s")
+        for k, v in s["stream_rms"].items():
+            t.add_row(f"{k} RMS error", f"{v:.4g}")
+        t.add_row("duration |error| (s)", f"{s['duration_abs_err_s']:.3g}")
+        for k, v in s["metric_abs_diff"].items():
+            t.add_row(f"{k} |re-simulated - recorded|", f"{v:.4g}")
+        Console().print(t)

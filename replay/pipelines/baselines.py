@@ -272,3 +272,24 @@ def complementary_goal(
 
 
 __all__: Sequence[str] = ["nearest_goal", "complementary_goal", "goal_belief", "robot_target", "p_twist"]
+
+
+class _Still:
+    """No belief, and a zero command at every tick."""
+
+    def reset(self, ctx: Context) -> None:
+        self.intent, self.cmd = Intent(), Command()
+
+    def update(self, t_ns: int, obs: Observation) -> Intent:
+        return self.intent
+
+    def command(self, t_ns: int, obs: Observation, intent: Intent) -> Command:
+        return self.cmd
+
+
+@register(
+    "still", (HAND,), "the robot holds still (zero twist, no belief): a recording's robot where it had none"
+)
+def still() -> Pipeline:
+    part = _Still()
+    return Pipeline("still", part, part, (HAND,))

@@ -80,6 +80,9 @@ def run_comparison(
     plugins: Sequence[str] | None = None,
     rate_hz: float | None = None,
     report: bool = True,
+    from_s: float | None = None,
+    partner: str | Path | None = None,
+    recorded_pipeline: str = "",
 ) -> tuple[Path, Path]:
     """Run the paired design, store metrics and design, build the report; returns its two files
     (``report=False``: only ``summary.json``, no recordings, documents or figures; returns
@@ -90,7 +93,12 @@ def run_comparison(
     in its scenario's world (``scenario``, a name or spec, where given) instead.
     ``params[pipeline]`` are passed to that pipeline (a trained model, say). ``metrics_chosen``
     names metrics, families or specs (default: every registered metric). ``plugins`` are the
-    modules every worker imports first (default: those loaded in this process)."""
+    modules every worker imports first (default: those loaded in this process).
+
+    A hand-over (closed loop with ``from_s`` or ``partner``) replays each log for ``from_s`` seconds
+    and continues it with the person fitted in ``partner`` (``replay.handover``);
+    ``recorded_pipeline`` names the controller that drove the recorded robot, and the report then
+    shows each scenario's replay fidelity (``fidelity.json``, ``replay.fidelity``)."""
     from ..metrics import select_metrics
     from ..pipelines import make_pipeline
     from ..plugins import load_plugins
@@ -105,6 +113,11 @@ def run_comparison(
             raise ValueError(f"pipelines {spec!r} and {other!r} are both named {name!r}")
         names[spec] = name
     chosen = _metric_specs(metrics_chosen)
+    hand_over = from_s is not None or bool(partner)
+    if (hand_over or recorded_pipeline) and not closed_loop:
+        raise ValueError("a hand-over (--from, --partner, --recorded-pipeline) goes with --closed-loop")
+    if partner and not Path(partner).is_file():
+        raise FileNotFoundError(f"{partner}: no such partner file (write one with `replay fit-partner`)")
     out.mkdir(parents=True, exist_ok=True)
     seed_list = list(range(seeds))
     from ..batch import plan, run_sweep
@@ -125,6 +138,8 @@ def run_comparison(
         plugins=plugins,
         mapping=mapping,
         scenario=scenario,
+        from_s=(from_s or 0.0) if hand_over else None,
+        partner=str(partner or ""),
     )
     sweep = run_sweep(
         jobs,
@@ -149,6 +164,14 @@ def run_comparison(
     ]
     recordings = _recordings(out, [r for r in sweep.results if r.status != "error"]) if report else []
     design = {**(design or {}), "recordings": recordings}
+    if hand_over:
+        design["hand_over"] = {
+            "from_s": float(from_s or 0.0),
+            "partner": Path(partner).name if partner else "",
+            "partner_sha256": sha256_file(partner) if partner else "",
+        }
+    if recorded_pipeline:
+        design["fidelity"] = _write_fidelity(out, logs, recorded_pipeline, partner, from_s or 0.0, progress)
     write_metrics(rows, out)
     df = pd.read_parquet(out / "metrics.parquet") if rows else pd.DataFrame()
     if not design.get("scenario") and "scenario" in df:  # the scenarios the logs name themselves
@@ -186,6 +209,26 @@ def run_comparison(
         write_summary(out)
         return out / "summary.json", out / "design.json"
     return build_report(out)
+
+
+def _write_fidelity(
+    out: Path, logs: Sequence[Path], pipeline: str, partner: str | Path | None, from_s: float, progress: bool
+) -> str:
+    """Every log re-simulated with the controller that drove it and its fitted person:
+    ``fidelity.json`` (each log's figures and the per-scenario medians); returns its name."""
+    from rich.progress import track
+
+    from ..fidelity import fidelity_summary, replay_fidelity
+
+    rows = [
+        replay_fidelity(p, pipeline, partner, from_s)
+        for p in track(logs, description="replay fidelity", transient=True, disable=not progress)
+    ]
+    result = {"pipeline": pipeline, "from_s": from_s, "logs": rows, "summary": fidelity_summary(rows)}
+    write_text_atomic(
+        out / "fidelity.json", json.dumps(result, indent=1, sort_keys=True, default=float) + "\n"
+    )
+    return "fidelity.json"
 
 
 def _info(m: Any) -> dict[str, str]:
@@ -350,6 +393,8 @@ def _sections(d: Path, design: dict, summary: dict, df: pd.DataFrame) -> list[li
     out = []
     if design.get("notes"):
         out.append(["", "## Notes on the design", "", *(f"- {n}" for n in design["notes"])])
+    if design.get("hand_over") or design.get("fidelity"):
+        out.append(_hand_over_section(d, design))
     if design.get("mixed_model"):
         from .mixed import mixed_model_section
 
@@ -368,6 +413,46 @@ def _sections(d: Path, design: dict, summary: dict, df: pd.DataFrame) -> list[li
         out.append(findings.markdown(checked))
         out.append(findings.sensitivity_markdown(checked, grid, design.get("sensitivity_note", "")))
     return out
+
+
+def _hand_over_section(d: Path, design: dict) -> list[str]:
+    """Where the closed loop took over the recordings, from whom, and how far to trust it: each
+    scenario's replay fidelity (``fidelity.json``) beside the comparison."""
+    h = design.get("hand_over", {})
+    who = (
+        f"the person fitted in `{h['partner']}`"
+        if h.get("partner")
+        else "the scenario's own simulated person"
+    )
+    lines = ["", "## Hand-over and replay fidelity", ""]
+    if h:
+        lines.append(
+            f"Each recording was replayed for {h['from_s']:g} s with its recorded robot, then continued in "
+            f"closed loop by each pipeline and {who}."
+        )
+    path = d / str(design.get("fidelity", ""))
+    if not design.get("fidelity") or not path.is_file():
+        return lines + [
+            "",
+            "No replay fidelity was measured (name the recorded robot's controller to get it).",
+        ]
+    fid = json.loads(path.read_text())
+    lines += [
+        "",
+        f"Replay fidelity: each recording re-simulated from {fid['from_s']:g} s with the controller that "
+        f"drove it (`{fid['pipeline']}`) and the same person, against the recording itself. The larger "
+        "these errors, the less the closed-loop figures above can be trusted.",
+        "",
+        "| scenario | logs | figure | median over logs |",
+        "|---|---|---|---|",
+    ]
+    for scen, s in fid["summary"].items():
+        rows = [(f"{k} RMS error", v) for k, v in s["stream_rms"].items()]
+        rows.append(("duration, absolute error (s)", s["duration_abs_err_s"]))
+        rows += [(f"{k}, re-simulated - recorded (absolute)", v) for k, v in s["metric_abs_diff"].items()]
+        for i, (k, v) in enumerate(rows):
+            lines.append(f"| {scen if i == 0 else ''} | {s['logs'] if i == 0 else ''} | {k} | {v:.4g} |")
+    return lines
 
 
 def _sensitivity(d: Path, design: dict) -> dict[str, Any] | None:

@@ -16,77 +16,28 @@ loop: the robot moves by the commanded twist and may take an object first, and t
 then turns to another.
 """
 
-from __future__ import annotations
-
-from dataclasses import dataclass, field, replace
-
 import numpy as np
 
 from replay import scenarios as registry
 from replay.log import EPOCH_NS, POSE_COLUMNS, POSE_UNITS, Event, Log, Stream, object_pose_stream
 from replay.motion import reach_path
-from replay.pipelines.base import Command, Context, Observation
 
-DEFAULT_OBJECTS = {"A": (-0.2, 0.0, 0.05), "B": (0.0, 0.0, 0.05), "C": (0.2, 0.0, 0.05)}
-HAND_REST = (0.0, -0.35, 0.05)
-ROBOT_HOME = (0.0, 0.45, 0.15)
-GRASP_RADIUS = 0.02  # m: an object is taken when a hand or gripper comes this close
-YIELD_M = 0.08  # m: the person turns to another object when the robot comes this close to theirs
-#: the simulated partner's knobs (multipliers of the population's values), for a study's sensitivity grid
-PARTNER = {
-    "speed": "reach speed, a multiplier of the participant's drawn reach duration (0.7-1.3 s) inverted",
-    "yield_distance": f"how near the robot may come to the object before the person turns ({YIELD_M} m x)",
-}
-
-
-def partner_knobs(partner: dict | None) -> dict[str, float]:
-    """The knobs with their defaults filled in; an unknown knob is a ValueError naming the known ones."""
-    given = dict(partner or {})
-    unknown = sorted(set(given) - set(PARTNER))
-    if unknown:
-        raise ValueError(f"reaching has no partner knob {unknown[0]!r} (its knobs: {', '.join(PARTNER)})")
-    return {k: float(given.get(k, 1.0)) for k in PARTNER}
-
-
-@dataclass(frozen=True)
-class Style:
-    """How one synthetic participant reaches."""
-
-    duration_s: float  # of one reach
-    curvature: float  # m, lateral bow at mid-reach
-    noise_m: float  # position noise (std, m)
-    p_change: float  # probability of a change of mind in a trial
-
-
-def participant_style(participant: int, seed: int = 0, speed: float = 1.0) -> Style:
-    """The participant's style; ``speed`` (a partner knob) divides the drawn reach duration."""
-    rng = np.random.default_rng([seed, participant, 0xBEEF])
-    return Style(
-        duration_s=float(rng.uniform(0.7, 1.3)) / speed,
-        curvature=float(rng.uniform(-0.05, 0.05)),
-        noise_m=float(rng.uniform(0.0005, 0.002)),
-        p_change=float(rng.uniform(0.1, 0.4)),
-    )
-
-
-@dataclass(frozen=True)
-class TrialPlan:
-    target: str
-    changed_to: str | None
-    change_at_s: float
-    start_s: float
-
-
-def plan_trial(rng: np.random.Generator, style: Style, objects: dict) -> TrialPlan:
-    ids = sorted(objects)
-    target = ids[int(rng.integers(len(ids)))]
-    changed = None
-    if rng.random() < style.p_change and len(ids) > 1:
-        others = [i for i in ids if i != target]
-        changed = others[int(rng.integers(len(others)))]
-    return TrialPlan(
-        target, changed, float(rng.uniform(0.3, 0.6)) * style.duration_s, float(rng.uniform(0.3, 0.6))
-    )
+from .human import (  # noqa: F401 (the task's names, as they were before the split)
+    DEFAULT_OBJECTS,
+    GRASP_RADIUS,
+    HAND_REST,
+    PARTNER,
+    ROBOT_HOME,
+    YIELD_M,
+    HandTarget,
+    ReachingHuman,
+    Style,
+    TrialPlan,
+    participant_style,
+    partner_knobs,
+    plan_trial,
+)
+from .world import ReachingWorld, WorldState  # noqa: F401
 
 
 def synthesize(
@@ -155,114 +106,6 @@ def synthesize(
 # -- closed loop --------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class WorldState:
-    """A copyable value: time, hand and end-effector positions (m), objects still on the table."""
-
-    t_ns: int
-    hand: tuple[float, float, float]
-    ee: tuple[float, float, float]
-    remaining: tuple[str, ...]
-    taken_by: tuple[tuple[str, str], ...] = ()  # (object, "human" | "robot")
-    events: tuple[Event, ...] = ()
-
-
-@dataclass(frozen=True)
-class HandTarget:
-    """The human's action: where the hand is at this tick (m, world frame)."""
-
-    position: np.ndarray
-    target: str | None
-
-
-class ReachingWorld:
-    """Objects on a table, a hand moved by the human model, an end effector moved by the twist."""
-
-    columns = {
-        "hand/pose": (POSE_COLUMNS, POSE_UNITS, "world"),
-        "robot/ee_pose": (POSE_COLUMNS, POSE_UNITS, "world"),
-    }
-
-    def __init__(self, objects: dict | None = None, noise_m: float = 0.0) -> None:
-        self.objects = dict(objects or DEFAULT_OBJECTS)
-        self.noise_m = noise_m
-
-    def reset(self, ctx: Context) -> WorldState:
-        self.rng = ctx.rng
-        return WorldState(EPOCH_NS, HAND_REST, ROBOT_HOME, tuple(sorted(self.objects)))
-
-    def observe(self, state: WorldState) -> Observation:
-        q = [0.0, 0.0, 0.0, 1.0]
-        hand = np.array([*state.hand, *q])
-        if self.noise_m:
-            hand[:3] += self.rng.normal(0, self.noise_m, 3)
-        values = {"hand/pose": hand, "robot/ee_pose": np.array([*state.ee, *q])}
-        return Observation(state.t_ns, values, {k: state.t_ns for k in values})
-
-    def step(self, state: WorldState, command: Command, human: HandTarget, dt_ns: int) -> WorldState:
-        ee = np.array(state.ee) + command.twist[:3] * (dt_ns / 1e9)
-        hand = np.asarray(human.position, dtype=float)
-        remaining, taken, events = list(state.remaining), list(state.taken_by), list(state.events)
-        t = state.t_ns + dt_ns
-        for who, p in (("robot", ee), ("human", hand)):  # the robot's grasp is checked first
-            for oid in list(remaining):
-                if np.linalg.norm(p - np.array(self.objects[oid])) < GRASP_RADIUS:
-                    remaining.remove(oid)
-                    taken.append((oid, who))
-                    events.append(Event(t, "taken", {"object": oid, "by": who}))
-        return replace(
-            state,
-            t_ns=t,
-            hand=tuple(hand),
-            ee=tuple(ee),
-            remaining=tuple(remaining),
-            taken_by=tuple(taken),
-            events=tuple(events),
-        )
-
-    def done(self, state: WorldState) -> bool:
-        return any(who == "human" for _, who in state.taken_by) or not state.remaining
-
-    def events(self, state: WorldState) -> tuple[Event, ...]:
-        return state.events
-
-
-@dataclass
-class ReachingHuman:
-    """Reaches for a chosen object; turns to another when the robot gets within ``yield_m`` of it first."""
-
-    participant: int = 1
-    seed: int = 0
-    yield_m: float = YIELD_M
-    objects: dict = field(default_factory=lambda: dict(DEFAULT_OBJECTS))
-    speed: float = 1.0  # the partner knob: a multiplier of the reach speed
-
-    def reset(self, ctx: Context) -> None:
-        self.style = participant_style(self.participant, self.seed, self.speed)
-        self.rng = ctx.rng
-        self.target = sorted(self.objects)[int(self.rng.integers(len(self.objects)))]
-        self.start_pos = np.array(HAND_REST)
-        self.t_start = None
-        self.pos = np.array(HAND_REST)
-
-    def act(self, t_ns: int, obs: Observation) -> HandTarget:
-        t = t_ns / 1e9
-        if self.t_start is None:
-            self.t_start = t + 0.3
-        ee = obs.get("robot/ee_pose")
-        goal = np.array(self.objects[self.target])
-        if ee is not None and np.linalg.norm(ee[:3] - goal) < self.yield_m:
-            others = [o for o in sorted(self.objects) if o != self.target]
-            if others:  # the robot is about to take it: re-plan from where the hand is
-                self.target = min(others, key=lambda o: np.linalg.norm(np.array(self.objects[o]) - self.pos))
-                self.start_pos, self.t_start = self.pos.copy(), t
-                goal = np.array(self.objects[self.target])
-        self.pos = reach_path(
-            np.array([t]), self.start_pos, goal, self.t_start, self.style.duration_s, self.style.curvature
-        )[0]
-        return HandTarget(self.pos.copy(), self.target)
-
-
 def closed_loop_setup(metadata: dict, seed: int) -> tuple[ReachingWorld, ReachingHuman, dict]:
     """The world, the participant (from ``metadata["participant"]``, seeded with ``seed``) and the
     task description (objects in m, the robot's home) that re-simulate a reaching log."""
@@ -288,6 +131,13 @@ def _fit(trials: list[tuple[str, Log]]) -> tuple[dict, dict[str, float]]:
     return fit(trials)
 
 
+def _hand_over(log: Log, t_ns: int, partner: dict | None, seed: int):
+    """The reaching world and person of a log at a tick (``replay.studies.reaching.handover``)."""
+    from .handover import hand_over
+
+    return hand_over(log, t_ns, partner, seed)
+
+
 #: the scenario as the registry knows it (entry point ``hrc_replay.scenarios``, name "reaching")
 SCENARIO = registry.Scenario(
     "reaching",
@@ -296,4 +146,6 @@ SCENARIO = registry.Scenario(
     closed_loop_setup,
     partner=PARTNER,
     fit_partner=_fit,
+    hand_over=_hand_over,
+    fidelity={"hand/pose": 3},
 )
