@@ -74,6 +74,8 @@ nav:
       - replay.pipelines.registry: api/pipelines-registry.md
       - replay.scenarios: api/scenarios.md
       - replay.partner_fit: api/partner-fit.md
+      - replay.handover: api/handover.md
+      - replay.fidelity: api/fidelity.md
       - replay.engine: api/engine.md
       - replay.run: api/run.md
       - replay.batch: api/batch.md

@@ -51,9 +51,25 @@ def _duration(log: Log) -> float:
     return ((log.end_ns or 0) - (log.start_ns or 0)) / 1e9
 
 
+def recorded_pipeline(path: str | Path, mapping: str | Path | None = None) -> str:
+    """The controller that drove the robot of a log's scenario's synthesised trials
+    (``Scenario.recorded_pipeline``); a ``ValueError`` where the scenario names none."""
+    from .prepare import prepare_log
+    from .scenarios import scenarios
+
+    name = str(prepare_log(path, mapping).log.metadata.get("scenario", ""))
+    scen = scenarios().get(name)
+    if scen is None or not scen.recorded_pipeline:
+        raise ValueError(
+            f"{path}: name the controller that drove the recorded robot with --pipeline "
+            f"(scenario {name or '?'!r} names none)"
+        )
+    return scen.recorded_pipeline
+
+
 def replay_fidelity(
     path: str | Path,
-    pipeline: str,
+    pipeline: str = "",
     partner: str | Path | None = None,
     from_s: float = 0.0,
     rate_hz: float | None = None,
@@ -62,12 +78,14 @@ def replay_fidelity(
     mapping: str | Path | None = None,
 ) -> dict[str, Any]:
     """One recording's fidelity row: its ids, the hand-over, the per-stream errors, the durations
-    and the metrics recorded against re-simulated."""
+    and the metrics recorded against re-simulated; ``pipeline`` (default: the scenario's
+    ``recorded_pipeline``) is the controller that drove the recorded robot."""
     from .batch import Job, replay_job
     from .metrics.table import evaluate
     from .run import Run
     from .scenarios import get_scenario
 
+    pipeline = pipeline or recorded_pipeline(path, mapping)
     closed = Job(
         str(path),
         pipeline,
@@ -146,4 +164,4 @@ def fidelity_summary(rows: Sequence[dict]) -> dict[str, dict[str, Any]]:
     return out
 
 
-__all__ = ["fidelity_summary", "replay_fidelity", "stream_error"]
+__all__ = ["fidelity_summary", "recorded_pipeline", "replay_fidelity", "stream_error"]

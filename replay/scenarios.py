@@ -60,6 +60,9 @@ class Scenario:
     #: replay fidelity: the world streams a re-simulation is compared with the recording on, each
     #: with how many leading columns (3: a position in m, or a force in N) -> ``replay fidelity``
     fidelity: dict[str, int] = field(default_factory=dict)
+    #: the controller (pipeline name) that drove the robot in the scenario's synthesised logs: what
+    #: ``replay fidelity`` re-simulates them with unless told otherwise ("" where none is known)
+    recorded_pipeline: str = ""
 
     @property
     def builtin(self) -> bool:

@@ -1,11 +1,14 @@
 """A scenario of one's own: the reaching task with five objects in an arc, controlled at 50 Hz.
 
-It reuses the built-in reaching task's synthesis and closed loop (``replay.studies.reaching.scenario``)
-with other objects; a scenario of your own may bring its own world and human model instead.
+It reuses the built-in reaching task's synthesis, closed loop, partner fit and hand-over
+(``replay.studies.reaching``) with other objects; a scenario of your own may bring its own world
+and human model instead.
 ``replay synth examples/single_file/my_scenario.py:scenario --out out/logs-wide`` writes its logs.
 """
 
 from replay.scenarios import Scenario
+from replay.studies.reaching import fit as reaching_fit
+from replay.studies.reaching import handover as reaching_handover
 from replay.studies.reaching import scenario as reaching
 
 NAME = "reaching-wide"
@@ -34,4 +37,7 @@ scenario = Scenario(
     rate_hz=50.0,
     max_s=10.0,
     partner=reaching.PARTNER,  # the knobs a study's [sensitivity] grid may set
+    fit_partner=reaching_fit.fit,  # replay fit-partner: the person fitted to recorded trials
+    hand_over=reaching_handover.hand_over,  # replay run --closed-loop --from S: the world rebuilt from a log
+    fidelity={"hand/pose": 3},  # replay fidelity: the hand's path compared with the recording (m)
 )

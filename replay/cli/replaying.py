@@ -152,6 +152,13 @@ def run(
             "the log; default the scenario's own simulated participant."
         ),
     ] = None,
+    scenario: Annotated[
+        str,
+        typer.Option(
+            help="With --closed-loop: the scenario (a name or spec, my_task.py:scenario) whose world "
+            "continues the log; default the one the log names."
+        ),
+    ] = "",
 ) -> None:
     """Replay a log through a pipeline (open loop) and save the run with its manifest; with
     --closed-loop, re-simulate it, or replay it up to --from S and hand over to the closed loop."""
@@ -159,8 +166,8 @@ def run(
     from ..pipelines import find_pipeline
 
     find_pipeline(pipeline)  # a misspelt name or spec is reported as given, before it is made absolute
-    if (from_s is not None or partner is not None) and not closed_loop:
-        raise ValueError("--from and --partner go with --closed-loop")
+    if (from_s is not None or partner is not None or scenario) and not closed_loop:
+        raise ValueError("--from, --partner and --scenario go with --closed-loop")
     if partner is not None and not partner.is_file():
         raise FileNotFoundError(f"{partner}: no such partner file (write one with `replay fit-partner`)")
     job = Job(
@@ -172,6 +179,7 @@ def run(
         mode="closed" if closed_loop else "open",
         plugins=load_plugins(),
         mapping=str(mapping or ""),
+        scenario=scenario,
         from_s=from_s,
         partner=str(partner or ""),
     )
@@ -230,7 +238,8 @@ def fidelity_command(
     json_out: Annotated[bool, typer.Option("--json", help="Print the JSON instead of a table.")] = False,
 ) -> None:
     """Replay fidelity: re-simulate each recording with the controller that drove it (--pipeline) and
-    its fitted person, and compare: each stream's RMS error, the duration, and the metrics."""
+    its fitted person, and compare with the recording: each stream's RMS error, the duration, and
+    the metrics."""
     from rich.progress import track
 
     from ..atomic import write_text_atomic

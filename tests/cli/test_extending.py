@@ -239,6 +239,25 @@ def test_my_scenario_synthesises_logs_and_compare_re_simulates_them(walkthrough)
     assert design["scenario"] == "reaching-wide" and design["mode"] == "closed"
 
 
+def test_my_scenario_fits_its_person_and_hands_a_recording_over_to_the_closed_loop(walkthrough):
+    import tomllib
+
+    out = walkthrough["out"]
+    fitted = tomllib.loads((out / "partner-wide.toml").read_text())
+    assert fitted["scenario"] == "reaching-wide" and sorted(fitted["participant"]) == ["1", "2"]
+    assert all(0.5 < p["duration_s"]["value"] < 1.5 for p in fitted["participant"].values())  # s
+    run = manifest(out / "run-wide")
+    assert run["inputs"]["partner-wide.toml"] == sha256(out / "partner-wide.toml")
+    assert run["hand_over"] == {"from_s": 0.6, "partner": "partner-wide.toml"}
+    assert run["config"]["rate_hz"] == 50.0  # the scenario's own rate
+    from replay.run import load_run
+
+    done = load_run(out / "run-wide", out / "logs-handover" / "reaching-wide-p01-t001.mcap")
+    assert [(e.kind, e.t_ns - done.world.start_ns) for e in done.outputs.events if e.kind == "hand_over"] == [
+        ("hand_over", 600_000_000)
+    ]
+
+
 def test_my_study_file_runs_the_whole_design(walkthrough):
     out = walkthrough["out"] / "cmp-study"
     df = pd.read_parquet(out / "metrics.parquet")

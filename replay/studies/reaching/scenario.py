@@ -148,4 +148,5 @@ SCENARIO = registry.Scenario(
     fit_partner=_fit,
     hand_over=_hand_over,
     fidelity={"hand/pose": 3},
+    recorded_pipeline="still",  # the synthesised trials have no robot: it stays at its home
 )
