@@ -57,14 +57,16 @@ def recorded_pipeline(path: str | Path, mapping: str | Path | None = None) -> st
     from .prepare import prepare_log
     from .scenarios import scenarios
 
-    name = str(prepare_log(path, mapping).log.metadata.get("scenario", ""))
+    meta = dict(prepare_log(path, mapping).log.metadata)
+    name = str(meta.get("scenario", ""))
     scen = scenarios().get(name)
-    if scen is None or not scen.recorded_pipeline:
+    found = scen.recorded_pipeline_for(meta) if scen is not None else ""
+    if not found:
         raise ValueError(
             f"{path}: name the controller that drove the recorded robot with --pipeline "
             f"(scenario {name or '?'!r} names none)"
         )
-    return scen.recorded_pipeline
+    return found
 
 
 def replay_fidelity(

@@ -166,9 +166,10 @@ def run_hand_over(
     marker = Event(
         t_hand, HAND_OVER_EVENT, {"from_s": (t_hand - start) / 1e9, "partner_sha256": partner_sha256}
     )
-    recorded_events = [e for e in log.events if e.t_ns < t_hand]
-    # the world's own events from the hand-over on (a state rebuilt from the log may hold earlier ones)
-    world_events = [e for e in getattr(hand.world, "events", lambda s: [])(state) if e.t_ns >= t_hand]
+    # what happened up to the tick is the recording's; the world's own events come after it (a state
+    # rebuilt from the log may hold the earlier ones too: they are not counted twice)
+    recorded_events = [e for e in log.events if e.t_ns <= t_hand]
+    world_events = [e for e in getattr(hand.world, "events", lambda s: [])(state) if e.t_ns > t_hand]
     mark = {"hand_over_s": (t_hand - start) / 1e9, "partner_sha256": partner_sha256}
     world_log = Log.from_streams(
         _joined(log, sim, t_hand),

@@ -60,9 +60,15 @@ class Scenario:
     #: replay fidelity: the world streams a re-simulation is compared with the recording on, each
     #: with how many leading columns (3: a position in m, or a force in N) -> ``replay fidelity``
     fidelity: dict[str, int] = field(default_factory=dict)
-    #: the controller (pipeline name) that drove the robot in the scenario's synthesised logs: what
-    #: ``replay fidelity`` re-simulates them with unless told otherwise ("" where none is known)
-    recorded_pipeline: str = ""
+    #: the controller (pipeline name) that drove the robot in the scenario's synthesised logs, or a
+    #: function of a log's metadata that names it (its condition, say): what ``replay fidelity``
+    #: re-simulates them with unless told otherwise ("" where none is known)
+    recorded_pipeline: str | Callable[[dict], str] = ""
+
+    def recorded_pipeline_for(self, metadata: dict) -> str:
+        """The controller that drove the robot of a log with ``metadata`` ("" where unknown)."""
+        rp = self.recorded_pipeline
+        return str(rp(dict(metadata)) or "") if callable(rp) else rp
 
     @property
     def builtin(self) -> bool:

@@ -68,7 +68,13 @@ def test_a_log_without_what_the_fit_needs_is_one_line_naming_it(tmp_path):
 
 
 def test_a_scenario_without_a_fit_says_so(trials, tmp_path):
-    res = runner.invoke(
-        app, ["fit-partner", str(trials), "--scenario", "assembly", "--out", str(tmp_path / "x.toml")]
+    task = tmp_path / "my_task.py"
+    task.write_text(
+        "from replay.scenarios import Scenario\n"
+        "from replay.studies.reaching.scenario import synthesize\n"
+        "scenario = Scenario('no-fit', 'reaching without a partner fit', synthesize)\n"
     )
-    assert res.exit_code == 2 and "scenario 'assembly' has no partner fit" in res.output
+    res = runner.invoke(
+        app, ["fit-partner", str(trials), "--scenario", f"{task}:scenario", "--out", str(tmp_path / "x.toml")]
+    )
+    assert res.exit_code == 2 and "scenario 'no-fit' has no partner fit" in res.output

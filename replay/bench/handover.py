@@ -2,8 +2,8 @@
 
 For every scenario that fits its person (``Scenario.fit_partner``), rebuilds its world from a log
 (``Scenario.hand_over``) and names the controller of its synthesised logs
-(``Scenario.recorded_pipeline``): a few participants' trials are synthesised and written as MCAP,
-then timed (medians of the repeats, wall clock, in this process):
+(``Scenario.recorded_pipeline``, for each log): a few participants' trials are synthesised and
+written as MCAP, then timed (medians of the repeats, wall clock, in this process):
 
 - ``fit_ms_per_log``: ``replay.partner_fit.fit_partner`` on every log, reading included, per log;
 - ``handover_x_realtime``: every log replayed to half its length and handed over to the closed loop
@@ -67,23 +67,24 @@ def scenario_handover_benchmark(
     partner = folder / "partner.toml"
     write_text_atomic(partner, to_toml(fit))
 
+    drivers = {p: scen.recorded_pipeline_for(dict(open_log(p).metadata)) for p in paths}
+
     def hand_over_all() -> float:
         simulated = 0.0
         for path in paths:
             log = open_log(path)
             half = ((log.end_ns or 0) - (log.start_ns or 0)) / 2e9
-            run = replay_job(
-                Job(str(path), scen.recorded_pipeline, mode="closed", from_s=half, partner=str(partner))
-            )
+            job = Job(str(path), drivers[path], 0, 0.0, mode="closed", from_s=half, partner=str(partner))
+            run = replay_job(job)  # rate 0: the scenario's own
             simulated += ((run.world.end_ns or 0) - (log.start_ns or 0)) / 1e9
         return simulated
 
     wall_s, simulated_s = _time(hand_over_all, repeats)
-    rows = [replay_fidelity(p, scen.recorded_pipeline, partner) for p in paths]
+    rows = [replay_fidelity(p, drivers[p], partner) for p in paths]
     summary = fidelity_summary(rows)[name]
     return {
         "logs": len(paths),
-        "recorded_pipeline": scen.recorded_pipeline,
+        "recorded_pipeline": ", ".join(sorted(set(drivers.values()))),
         "fit_ms_per_log": round(1000 * fit_s / len(paths), 2),
         "handover_simulated_s": round(simulated_s, 2),
         "handover_wall_s": round(wall_s, 3),

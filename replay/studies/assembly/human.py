@@ -124,6 +124,28 @@ def participant(
 
 
 @dataclass(frozen=True)
+class Resume:
+    """An ``AssemblyHuman`` mid-trial, as a hand-over rebuilds it from a recording: what the person
+    has done and is doing after their act at the tick before the hand-over (times s on the run's
+    clock, positions m in the world frame; see ``AssemblyHuman.reset`` for each field)."""
+
+    done: tuple[str, ...]
+    pos: tuple[float, float, float]
+    current: str | None
+    from_pos: tuple[float, float, float]
+    t_reach: float
+    t_work: float | None
+    t0: float
+    t_home: float | None
+    watching: bool | None
+    rechosen: bool
+    photo_at: tuple[float, ...]  # per piece of the task, NaN: no photo seen yet
+    known_at: tuple[float, ...]
+    heard: tuple[bool, ...]
+    seen: tuple[tuple[float, tuple[float, float, float]], ...] = ()  # the camera as seen: (t, xyz)
+
+
+@dataclass(frozen=True)
 class HandAction:
     """The human's action at a tick: hand position (m), phase, a piece started or finished, and the
     piece the person waits at because the robot's camera is over it (``blocked``)."""
@@ -187,8 +209,12 @@ class AssemblyHuman:
     """Works through the pieces in the participant's preferred order, watching the robot (see the
     module docstring); never starts a human-constrained piece before knowing its photo is done."""
 
-    def __init__(self, person: Participant, task: dict, start_s: float = START_S) -> None:
+    def __init__(
+        self, person: Participant, task: dict, start_s: float = START_S, resume: Resume | None = None
+    ) -> None:
         self.person, self.task, self.start_s = person, task, start_s
+        #: a hand-over's person: the state to continue from (None: start the trial afresh)
+        self.resume = resume
 
     def reset(self, ctx: Context) -> None:
         self.pieces = tuple(self.task["objects"])
@@ -212,6 +238,19 @@ class AssemblyHuman:
         self.photo_at = [math.nan] * len(self.pieces)  # s: when the photo happened (robot_done)
         self.known_at = [math.nan] * len(self.pieces)  # s: when the person knows it
         self.heard = [False] * len(self.pieces)
+        if self.resume is not None:
+            self._resume(self.resume)
+
+    def _resume(self, r: Resume) -> None:
+        """Continue from a hand-over's state (after the generator draw above, as a fresh start)."""
+        self.done = list(r.done)
+        self.pos = np.array(r.pos, dtype=float)
+        self.current = r.current
+        self.from_pos, self.t_reach, self.t_work = np.array(r.from_pos, dtype=float), r.t_reach, r.t_work
+        self.t0, self.t_home, self.watching, self.rechosen = r.t0, r.t_home, r.watching, r.rechosen
+        self.photo_at, self.known_at, self.heard = list(r.photo_at), list(r.known_at), list(r.heard)
+        for t, xyz in r.seen:
+            self.seen.add(t, xyz)
 
     # -- perception ---------------------------------------------------------------------------
 

@@ -127,6 +127,41 @@ def perceived_goal(
 
 
 @dataclass(frozen=True)
+class Resume:
+    """A hand-over's person in the middle of a trial: what ``PickAndPlaceHuman`` would hold after
+    its act at the tick before the hand-over (rebuilt from a recording by
+    ``replay.studies.pick_and_place.handover``). Times are s on the log's clock, positions m in
+    the world frame.
+
+    ``move`` is the movement under way: its start and goal positions, its start time and duration;
+    ``until`` ends a grasp or a place; ``seen`` is what the person saw of the robot before the
+    hand-over (times, end-effector positions, whether the gripper was closed); ``seed`` seeds the
+    choices the recording cannot tell (the generator is not the recorded person's).
+    ``reach_from``: the start (s) of a reach that has not changed course by ``now`` (the hand-over
+    tick, s); whether and when it will is drawn as for a new reach, a change already due dropped."""
+
+    phase: str
+    target: str
+    pos: tuple[float, float, float]
+    t0: float
+    start_delay: float | None = None  # None: drawn as at a trial's start
+    move: tuple[tuple[float, ...], tuple[float, ...], float, float] | None = None
+    until: float = 0.0
+    change_at: float | None = None
+    seen_t: tuple[float, ...] = ()
+    seen: tuple[tuple[tuple[float, float, float], bool], ...] = ()
+    decided: str = ""
+    yielding: str = ""
+    seed: int = 0
+    now: float = 0.0
+    reach_from: float | None = None
+
+
+#: salt of a hand-over person's generator, so it is not any synthesised trial's
+HAND_OVER_SALT = 0x4A4D
+
+
+@dataclass(frozen=True)
 class HandAction:
     """Where the hand is (m, world frame), what it is going for (object id or ""), its phase."""
 
@@ -148,16 +183,24 @@ class PickAndPlaceHuman:
         rest: tuple,
         partner: dict[str, float] | None = None,
         block: int = 0,
+        style_given: Style | None = None,
+        resume: Resume | None = None,
     ) -> None:
         self.participant, self.trial, self.seed = participant, trial, seed
         self.partner, self.block = check_partner(partner), int(block)
+        #: a fitted style instead of the participant's drawn one (a hand-over's person; None: drawn)
+        self.style_given = style_given
+        #: a hand-over's person mid-trial (None: the trial starts afresh, today's behaviour)
+        self.resume = resume
         self.objects = {k: np.asarray(v, dtype=float) for k, v in sorted(objects.items())}
         self.container = np.asarray(container, dtype=float) + np.array([0.0, 0.0, 0.05])
         self.rest = np.asarray(rest, dtype=float)
 
     def reset(self, ctx: Context) -> None:
-        self.style = participant_style(self.participant, self.seed, self.partner)
+        self.style = self.style_given or participant_style(self.participant, self.seed, self.partner)
         key = [self.seed, self.participant, self.trial] + ([self.block] if self.block else [])
+        if self.resume is not None:  # what the recording cannot tell comes from another generator
+            key = [*key, HAND_OVER_SALT, int(self.resume.seed)]
         self.rng = np.random.default_rng(key)
         self.pos = self.rest.copy()
         self.phase, self.target = "wait", ""
@@ -171,6 +214,25 @@ class PickAndPlaceHuman:
         self.robot_goal = ""  # the object the robot seems to head for, as seen reaction_s late
         self.decided = ""  # the object of this reach whose conflict the person has decided on
         self.yielding = ""  # the object the person waits for the robot to leave or take
+        if self.resume is not None:
+            self._resume(self.resume)
+
+    def _resume(self, r: Resume) -> None:
+        """Take up a recorded trial where the hand-over found it (``Resume``)."""
+        self.pos = np.asarray(r.pos, dtype=float)
+        self.phase, self.target, self.t0, self.until = r.phase, r.target, float(r.t0), float(r.until)
+        if r.start_delay is not None:
+            self.start_delay = float(r.start_delay)
+        if r.move is not None:
+            start, goal, t0, dur = r.move
+            self.move = (np.asarray(start, dtype=float), np.asarray(goal, dtype=float), float(t0), float(dur))
+        self.change_at = r.change_at
+        if r.reach_from is not None and self.rng.random() < self.style.p_change:
+            at = r.reach_from + float(self.rng.uniform(0.3, 0.6)) * self.style.reach_s
+            self.change_at = at if at >= r.now else None
+        self.seen_t = [float(t) for t in r.seen_t]
+        self.seen = [(np.asarray(p, dtype=float), bool(h)) for p, h in r.seen]
+        self.decided, self.yielding = r.decided, r.yielding
 
     # -- helpers --------------------------------------------------------------------------
 

@@ -27,7 +27,7 @@ re-simulates a log's participant and trial against another pipeline.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -333,6 +333,34 @@ def synthesize(
     return Log.from_streams(list(run.world.streams.values()), list(run.world.events), metadata=meta)
 
 
+def _fit(trials: list[tuple[str, Log]]) -> tuple[dict, dict[str, float]]:
+    """The person fitted to one participant's trials (``replay.studies.pick_and_place.fit``)."""
+    from .fit import fit
+
+    return fit(trials)
+
+
+def _hand_over(log: Log, t_ns: int, partner: dict | None, seed: int):
+    """The pick-and-place world and person of a log at a tick (``...pick_and_place.handover``)."""
+    from .handover import hand_over
+
+    return hand_over(log, t_ns, partner, seed)
+
+
+#: the streams a re-simulation is compared with the recording on (``replay fidelity``): the hand,
+#: the end effector and the objects, each a position (m, world frame); the study records no force
+FIDELITY = {
+    "hand/pose": 3,
+    "robot/ee_pose": 3,
+    **{f"objects/{k}/pose": 3 for k in sorted(OBJECTS)},
+}
+
+
+def _recorded_pipeline(metadata: dict) -> str:
+    """The robot's pipeline in a synthesised trial: the one its condition names."""
+    return CONDITIONS.get(str(metadata.get("condition") or "anticipatory"), "")
+
+
 #: the scenario as the registry knows it (entry point ``hrc_replay.scenarios``, name "pick-and-place")
 SCENARIO = registry.Scenario(
     "pick-and-place",
@@ -341,6 +369,9 @@ SCENARIO = registry.Scenario(
     closed_loop_setup,
     rate_hz=RATE_HZ,
     max_s=MAX_S,
-    # the partner knobs for a study's sensitivity grid, where this version of Scenario has the field
-    **({"partner": dict(PARTNER_KNOBS)} if "partner" in {f.name for f in fields(registry.Scenario)} else {}),
+    partner=dict(PARTNER_KNOBS),  # the knobs a study's sensitivity grid may set
+    fit_partner=_fit,
+    hand_over=_hand_over,
+    fidelity=dict(FIDELITY),
+    recorded_pipeline=_recorded_pipeline,
 )
