@@ -170,6 +170,20 @@ def adaptation_state(exposures: int, learn_rate: float = 1.0) -> float:
     return min(1.0, xf + xs)
 
 
+#: the state ``ComanipHuman.snapshot`` takes and ``reset`` restores from ``resume``
+RESUMED = (
+    "seen", "pending", "target", "ox", "oy", "gx", "gy", "t_left", "comfort", "correct_at", "corrected",
+    "ax", "ay", "history", "seen_state", "prev_seen", "px", "py", "n", "fx", "fy", "ffx", "ffy", "t_last",
+)  # fmt: skip
+
+
+def _copied(value: object) -> object:
+    """A copy of a state value that the person mutates in place (its lists and deque)."""
+    if isinstance(value, deque):
+        return deque(value)
+    return list(value) if isinstance(value, list) else value
+
+
 class HumanAction(NamedTuple):
     """What the human does this step: the force on its handle and its current intention."""
 
@@ -186,15 +200,23 @@ class ComanipHuman:
     """A synthetic participant (the ``HumanModel`` protocol); state after ``reset``.
 
     ``compensation`` is the adaptation state ``c`` of this trial (see ``adaptation_state``).
+    ``resume`` (a hand-over's person, ``replay.studies.comanipulation.handover``): the plan and
+    perception state that ``snapshot`` took of a person replayed on a recording; ``reset`` then
+    continues from it instead of from a person who has seen nothing (None: a fresh person).
     """
 
     def __init__(
-        self, params: HumanParams, locations: dict[str, tuple[float, ...]], compensation: float = 0.0
+        self,
+        params: HumanParams,
+        locations: dict[str, tuple[float, ...]],
+        compensation: float = 0.0,
+        resume: dict | None = None,
     ) -> None:
         self.params = params
         self.compensation = float(compensation)
         self.names = tuple(sorted(locations))
         self.xy = [(float(locations[n][0]), float(locations[n][1])) for n in self.names]
+        self.resume = resume
 
     def reset(self, ctx: Context) -> None:
         # this trial's own generator: the run's generator mixed with the trial and participant,
@@ -227,6 +249,14 @@ class ComanipHuman:
         self.t_last: int | None = None
         self._dt = -1.0
         self._coef = (0.0, 0.0, 0.0, 0.0)
+        if self.resume is not None:  # a hand-over: carry on from a replayed person's state
+            for name, value in self.resume.items():
+                setattr(self, name, _copied(value))
+
+    def snapshot(self) -> dict:
+        """The person's plan and perception state (the attributes ``reset`` sets, but the
+        generator and its noise block), for ``resume``: what a hand-over continues from."""
+        return {name: _copied(getattr(self, name)) for name in RESUMED}
 
     def _coefficients(self, dt: float) -> tuple[float, float, float, float]:
         """The AR(1), muscle-lag and partner low-pass coefficients for a step of ``dt`` s."""

@@ -158,8 +158,11 @@ class ComanipWorld:
 
     columns = COLUMNS
 
-    def __init__(self, layout: Layout, scenario: Scenario) -> None:
+    def __init__(self, layout: Layout, scenario: Scenario, t0_ns: int | None = None) -> None:
+        # t0_ns: the trial's start (ns; the control ticks count from it): a hand-over's log's first
+        # sample; None: ``EPOCH_NS``, where ``synthesize`` and a closed loop start
         self.layout, self.scenario = layout, scenario
+        self.t0_ns = t0_ns
         locs = layout.locations[scenario.phase]
         self.names = tuple(sorted(locs))
         self.xyz = [tuple(float(c) for c in locs[n]) for n in self.names]
@@ -196,7 +199,7 @@ class ComanipWorld:
         self._sigma = np.array(([FORCE_NOISE_N] * 3 + [TORQUE_NOISE_NM] * 3) * 2)
         self._noise: list[list[float]] = []
         self._k = 0
-        self.t0 = EPOCH_NS
+        self.t0 = EPOCH_NS if self.t0_ns is None else int(self.t0_ns)
         first = self.subtasks[0][0]
         ev = (
             Event(self.t0, "trial_start", {"scenario_id": self.scenario.id}),
