@@ -13,7 +13,8 @@ the log's first sample:
    then stepped with the new pipeline's commands, as ``run_closed_loop`` steps it.
 
 The run's ``world`` log is the recording before the hand-over tick joined to the re-simulated world
-after it (a stream both have is one stream); both logs carry a ``hand_over`` event at the tick, and
+after it: a stream both have is one stream at the tick rate (the recording sampled at the replayed
+ticks, then the re-simulation); both logs carry a ``hand_over`` event at the tick, and
 their metadata names it (``hand_over_s``, seconds from the log's start; ``partner_sha256``).
 """
 
@@ -93,23 +94,29 @@ def _replay_prefix(log: Log, pipeline: Pipeline, ticks: np.ndarray) -> list:
     return out
 
 
-def _joined(recorded: Log, world: list[Stream], t_ns: int) -> list[Stream]:
-    """The recording's streams before ``t_ns`` followed by the re-simulated ones: a stream of both
-    with the same width is one stream (the recording's columns, units and frame); one of another
-    width is kept apart as ``<name>.sim``."""
+def _joined(recorded: Log, world: list[Stream], prefix: np.ndarray, t_ns: int) -> list[Stream]:
+    """The world log's streams: a stream the world observes too is the recording sampled at the
+    replayed ticks (``prefix``; zero-order hold, as the pipeline saw it) followed by the re-simulated
+    samples, so each stream has one rate and per-sample metrics weigh both parts alike; a stream
+    only the recording has is kept as recorded up to ``t_ns``; one of another width is kept apart as
+    ``<name>.sim``."""
     sim = {s.name: s for s in world}
     out = []
     for name, s in recorded.streams.items():
-        before = s.between(int(s.t_ns[0]), t_ns) if len(s) else s
         after = sim.get(name)
-        if after is not None and after.values.shape[1:] == before.values.shape[1:]:
-            del sim[name]
-            before = dataclasses.replace(
-                before,
-                t_ns=np.concatenate([before.t_ns, after.t_ns]),
-                values=np.concatenate([before.values, after.values.astype(before.values.dtype)]),
+        if after is None or after.values.shape[1:] != s.values.shape[1:]:
+            out.append(s.between(int(s.t_ns[0]), t_ns) if len(s) else s)
+            continue
+        del sim[name]
+        idx = np.searchsorted(s.t_ns, prefix, side="right") - 1
+        seen = idx >= 0
+        out.append(
+            dataclasses.replace(
+                s,
+                t_ns=np.concatenate([prefix[seen], after.t_ns]),
+                values=np.concatenate([s.values[idx[seen]], after.values.astype(s.values.dtype)]),
             )
-        out.append(before)
+        )
     return out + [
         s if s.name not in recorded.streams else dataclasses.replace(s, name=f"{s.name}.sim")
         for s in sim.values()
@@ -172,7 +179,7 @@ def run_hand_over(
     world_events = [e for e in getattr(hand.world, "events", lambda s: [])(state) if e.t_ns > t_hand]
     mark = {"hand_over_s": (t_hand - start) / 1e9, "partner_sha256": partner_sha256}
     world_log = Log.from_streams(
-        _joined(log, sim, t_hand),
+        _joined(log, sim, prefix, t_hand),
         [*recorded_events, marker, *world_events],
         log.segments,
         metadata={**meta, "mode": "closed", **mark},

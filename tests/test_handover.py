@@ -85,10 +85,12 @@ def test_before_the_hand_over_the_world_is_the_recording_and_the_pipeline_decide
     run = run_hand_over(recorded, make_pipeline("complementary-goal"), scen.hand_over, 0.8, 100.0, 0)
     t_hand = recorded.start_ns + 800_000_000
     hand_rec, hand_run = recorded["hand/pose"], run.world["hand/pose"]
-    before = hand_rec.t_ns < t_hand
-    assert np.array_equal(hand_run.t_ns[: before.sum()], hand_rec.t_ns[before])
-    assert np.array_equal(hand_run.values[: before.sum()], hand_rec.values[before])
-    assert (hand_run.t_ns[before.sum() :] >= t_hand).all()  # then the re-simulated hand
+    # the recording at the replayed ticks (120 Hz held at 100 Hz ticks), then the re-simulated hand
+    ticks = np.arange(recorded.start_ns, t_hand, 10_000_000)
+    held = hand_rec.values[np.searchsorted(hand_rec.t_ns, ticks, side="right") - 1]
+    assert np.array_equal(hand_run.t_ns[: len(ticks)], ticks)
+    assert np.array_equal(hand_run.values[: len(ticks)], held)
+    assert (hand_run.t_ns[len(ticks) :] >= t_hand).all() and set(np.diff(hand_run.t_ns)) == {10_000_000}
     opened = run_open_loop(recorded, make_pipeline("complementary-goal"), 100.0, 0, vectorised=False)
     n = int(np.sum(run.outputs["intent/probs"].t_ns < t_hand))
     assert n == 80

@@ -208,11 +208,29 @@ def rest_coef(pose: tuple[float, float, float]) -> tuple[float, ...]:
 class CotransportHuman:
     """A synthetic participant (the ``HumanModel`` protocol) running one trial's plan."""
 
-    def __init__(self, params: HumanParams, plan: TrialPlan) -> None:
+    #: the fields of the person's running state (``reset`` sets them; ``snapshot`` copies them)
+    STATE = (
+        "reach", "phase", "until", "switch_ns", "index", "end_ns", "next_plan", "t0", "dur", "coef", "seen",
+    )  # fmt: skip
+
+    def __init__(self, params: HumanParams, plan: TrialPlan, resume: dict | None = None) -> None:
+        """``resume``: a running state (``snapshot``) that ``reset`` starts from instead of the
+        trial's start, so a person continued from a recording (``handover``) keeps its plan;
+        None (the default) starts the trial afresh."""
         self.params, self.plan = params, plan
         self.replan_ns = int(round(params.replan_s * 1e9))
+        self.resume = resume
+
+    def snapshot(self) -> dict:
+        """The person's running state (a copy): what ``resume`` takes."""
+        return {k: (list(v) if isinstance(v, list) else v) for k, v in vars(self).items() if k in self.STATE}
 
     def reset(self, ctx: Context) -> None:
+        self._start()
+        if self.resume is not None:
+            vars(self).update({k: (list(v) if isinstance(v, list) else v) for k, v in self.resume.items()})
+
+    def _start(self) -> None:
         self.reach = 0
         self.phase = "adopt"  # adopt -> wait -> move -> dwell -> adopt ... -> done
         self.until = 0  # ns: end of the current wait or dwell

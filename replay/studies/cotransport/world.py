@@ -122,12 +122,23 @@ class CotransportWorld:
 
     columns = COLUMNS
 
-    def __init__(self, plan: TrialPlan, max_s: float = MAX_S) -> None:
+    def __init__(
+        self,
+        plan: TrialPlan,
+        max_s: float = MAX_S,
+        offset: tuple[float, ...] | None = None,
+        start_ns: int | None = None,
+    ) -> None:
+        """``offset``: the wrist sensor's six offsets (N, N·m) instead of drawn ones (they are
+        still drawn, so the generator's sequence is the same); ``start_ns``: the trial's start on
+        the log's clock (its time limit counts from there) instead of ``EPOCH_NS``. Both for a
+        world continued from a recording (``handover``); None keeps a fresh trial's."""
         self.plan, self.max_ns = plan, int(round(max_s * 1e9))
+        self.offset_given, self.start_ns = offset, start_ns
 
     def reset(self, ctx: Context) -> WorldState:
         self.rng, self._w, self._k = ctx.rng, [], 0
-        self.t0 = EPOCH_NS
+        self.t0 = EPOCH_NS if self.start_ns is None else int(self.start_ns)
         sx, sy, syaw = self.plan.start
         r = self.plan.reaches[0]
         first = r.decoy if r.decoy >= 0 else r.goal
@@ -136,6 +147,8 @@ class CotransportWorld:
             float(v)
             for v in self.rng.uniform(-1.0, 1.0, 6) * ([SENSOR_OFFSET_N] * 3 + [SENSOR_OFFSET_NM] * 3)
         )
+        if self.offset_given is not None:
+            self.offset = tuple(float(v) for v in self.offset_given)
         n = self._normals()
         zero = (
             n[4] * FORCE_NOISE_N, n[5] * FORCE_NOISE_N, n[6] * FORCE_NOISE_N,
