@@ -13,7 +13,10 @@ must give the same values, which is checked. Engine section: a baseline pipeline
 over a 60 s log with a 1 kHz stream, in log seconds per wall second. Memory section: a
 long log (default 1 h) is written window by window, then a fresh process replays it
 window by window and reports its own peak resident memory; a second one reads it whole,
-for comparison.
+for comparison, and its peak is set against the decoded arrays' size (``whole_peak_ratio``;
+``whole_peak_ratio_above_baseline`` leaves out the process's peak before it reads, the
+interpreter and imports). The child sums every value in blocks, so that its check of the
+values adds no copy of a stream to the peak.
 """
 
 from __future__ import annotations
@@ -170,22 +173,30 @@ def reader_benchmark(duration_s: float, repeats: int, workdir: Path, progress: b
 _CHILD = r"""
 import json, resource, sys, numpy as np
 from replay.readers import iter_windows, open_log
+
+def peak():  # this process's own peak: ru_maxrss also keeps the parent's resident size at the fork
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmHWM:"))
+    except (OSError, StopIteration):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+def checksum(values):  # every value touched, in blocks: no temporary copy of a whole stream
+    return sum(float(np.abs(values[i : i + 65536]).sum()) for i in range(0, len(values), 65536))
+
 path, mode = sys.argv[1], sys.argv[2]
-n, total = 0, 0.0
+baseline = peak()  # the interpreter and the imports, before any reading
+n, total, arrays = 0, 0.0, 0
 if mode == "windows":
     for w in iter_windows(path, 60.0):
         for s in w.log.streams.values():
-            n += len(s); total += float(np.abs(s.values).sum())
+            n += len(s); total += checksum(s.values)
 else:
     log = open_log(path)
     for s in log.streams.values():
-        n += len(s); total += float(np.abs(s.values).sum())
-try:  # this process's own peak: ru_maxrss also keeps the parent's resident size at the fork
-    with open("/proc/self/status") as f:
-        peak = next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmHWM:"))
-except (OSError, StopIteration):
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-print(json.dumps({"samples": n, "peak_rss_bytes": peak}))
+        n += len(s); total += checksum(s.values); arrays += s.t_ns.nbytes + s.values.nbytes
+out = {"samples": n, "peak_rss_bytes": peak(), "baseline_rss_bytes": baseline, "array_bytes": arrays}
+print(json.dumps(out))
 """
 
 
@@ -218,6 +229,17 @@ def memory_benchmark(hours: float, workdir: Path, progress: bool) -> dict[str, A
         out[f"{mode}_peak_rss_mb"] = round(res["peak_rss_bytes"] / 2**20, 1)
         out[f"{mode}_seconds"] = round(time.perf_counter() - t0, 2)
         out["samples"] = res["samples"]
+        if mode == "whole":
+            # the decoded arrays (every stream's times and values) against the peak; the peak counts
+            # the process's baseline (interpreter and imports, measured before reading) too, and
+            # the ratio above the baseline leaves it out
+            arrays, base = res["array_bytes"], res["baseline_rss_bytes"]
+            out["baseline_rss_mb"] = round(base / 2**20, 1)
+            out["whole_arrays_mib"] = round(arrays / 2**20, 1)
+            out["whole_peak_ratio"] = round(res["peak_rss_bytes"] / arrays, 3) if arrays else None
+            out["whole_peak_ratio_above_baseline"] = (
+                round((res["peak_rss_bytes"] - base) / arrays, 3) if arrays else None
+            )
     return out
 
 
@@ -446,4 +468,10 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             f"  replay in 60 s windows: peak {m['windows_peak_rss_mb']} MiB ({m['windows_seconds']} s)",
             f"  read whole:             peak {m['whole_peak_rss_mb']} MiB ({m['whole_seconds']} s)",
         ]
+        if m.get("whole_arrays_mib"):
+            lines.append(
+                f"  read whole: decoded arrays {m['whole_arrays_mib']} MiB, peak x{m['whole_peak_ratio']} of"
+                f" them (x{m['whole_peak_ratio_above_baseline']} above the {m['baseline_rss_mb']} MiB"
+                " of the interpreter and imports)"
+            )
     return lines

@@ -6,6 +6,10 @@ columns, and collected per stream; at the end every stream is put in log-time or
 (stable, so messages received at the same instant keep their recorded order) and its
 timestamps are checked. Irregular stamps are reported in ``Log.warnings``,
 never re-ordered or dropped.
+
+Where the container states how many messages each topic will bring (``RawLog.expected_counts``),
+a stream's arrays are made at that size on its first batch and filled in place (``_Series``):
+a whole read then holds about one copy of its streams, not their pieces and a concatenation.
 """
 
 from __future__ import annotations
@@ -52,6 +56,101 @@ class _Piece:
     values: np.ndarray
 
 
+class _Series:
+    """One output stream's log times, header stamps and values, as the batches bring them.
+
+    When the container says beforehand how many messages will come (an MCAP file's statistics,
+    read whole), the arrays are made at that size once and every batch is copied into place: the
+    read then holds one copy of each stream, not its pieces and their concatenation. Without a
+    count, or when more come than it said, the batches are kept as pieces and joined at the end.
+    """
+
+    def __init__(self, width: int, capacity: int, stamps: bool) -> None:
+        self.stamps = stamps  # header stamps are wanted (the time source is ``header``)
+        self.n = 0
+        self.pieces: list[_Piece] = []
+        self.log_time: np.ndarray | None = None
+        self.stamp: np.ndarray | None = None
+        self.values: np.ndarray | None = None
+        if capacity > 0:
+            self.log_time = np.empty(capacity, dtype=np.int64)
+            self.values = np.empty((capacity, width), dtype=np.float64)
+            self.stamp = np.empty(capacity, dtype=np.int64) if stamps else None
+
+    def add(self, log_time: np.ndarray, stamp: np.ndarray | None, values) -> None:
+        """One batch: ``values`` is an (N, C) array, or the C columns as (N,) arrays."""
+        if stamp is None:
+            self.stamps = False  # one batch without stamps: the stream is timed by log time
+            self.stamp = None
+        k = int(log_time.shape[0])
+        if self.values is not None and self.n + k <= self.values.shape[0]:
+            lo, hi = self.n, self.n + k
+            self.log_time[lo:hi] = log_time
+            if self.stamp is not None:
+                self.stamp[lo:hi] = stamp
+            if not isinstance(values, np.ndarray):
+                values = _side_by_side(values)
+            if isinstance(values, np.ndarray):
+                self.values[lo:hi] = values
+            else:
+                for j, col in enumerate(values):
+                    self.values[lo:hi, j] = col
+            self.n = hi
+            return
+        if self.values is not None:  # more messages than the count said: pieces from here on
+            self._spill()
+        if not isinstance(values, np.ndarray):
+            values = np.stack([np.asarray(c, dtype=np.float64) for c in values], axis=1)
+        self.pieces.append(_Piece(log_time, stamp if self.stamps else None, values))
+
+    def _spill(self) -> None:
+        n = self.n
+        stamp = self.stamp[:n] if self.stamp is not None else None
+        self.pieces.append(_Piece(self.log_time[:n], stamp, self.values[:n]))
+        self.log_time = self.stamp = self.values = None
+
+    def take(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """(log times, header stamps or None, values), every batch in arrival order; the series
+        lets go of them."""
+        if self.values is not None and not self.pieces:
+            n, cap = self.n, self.values.shape[0]
+            log_time, stamp, values = self.log_time, self.stamp, self.values
+            if n < cap:  # fewer than the count said (salvage): copies, so the rest is freed
+                log_time, values = log_time[:n].copy(), values[:n].copy()
+                stamp = stamp[:n].copy() if stamp is not None else None
+        else:
+            if self.values is not None:
+                self._spill()
+            log_time = np.concatenate([p.log_time for p in self.pieces])
+            values = np.concatenate([p.values for p in self.pieces])
+            stamp = np.concatenate([p.stamp for p in self.pieces]) if self.stamps else None
+        self.pieces = []
+        self.log_time = self.stamp = self.values = None
+        return log_time, stamp if self.stamps else None, values
+
+
+def _side_by_side(cols: list) -> np.ndarray | list:
+    """The (N,) float64 columns as one (N, C) strided view where each lies 8 bytes after the one
+    before, with one stride (consecutive float64 fields of one record, from the fixed-layout
+    decoder: a wrench's six, a pose's seven): copied as one block. Otherwise ``cols`` unchanged.
+
+    The view addresses exactly the columns' own elements, so its values are theirs."""
+    first = cols[0] if cols else None
+    if not isinstance(first, np.ndarray) or first.ndim != 1 or first.dtype != np.float64:
+        return cols
+    step, at = first.strides[0], first.__array_interface__["data"][0]
+    for j, col in enumerate(cols):
+        if (
+            not isinstance(col, np.ndarray)
+            or col.dtype != np.float64
+            or col.shape != first.shape
+            or col.strides != (step,)
+            or col.__array_interface__["data"][0] != at + 8 * j
+        ):
+            return cols
+    return np.lib.stride_tricks.as_strided(first, (first.shape[0], len(cols)), (step, 8), writeable=False)
+
+
 @dataclass
 class _Acc:
     """Everything collected for one output stream."""
@@ -61,7 +160,7 @@ class _Acc:
     units: tuple[str, ...]
     frame: str
     rule: StreamRule | None
-    pieces: list[_Piece] = field(default_factory=list)
+    series: _Series
 
 
 @dataclass
@@ -86,8 +185,16 @@ class Assembler:
         self.events: list[Event] = []
         self.meta_payloads: list[dict] = []
         self.labels = LabelMessages()  # the /hrc_replay/labels channel (see label_topic)
+        #: messages per topic that the batches will bring, where the container knows (see ``_acc``)
+        self.expected: dict[str, int] = {}
+        for cid, count in raw.expected_counts.items():
+            conn = raw.connections.get(cid)
+            if conn is not None:
+                self.expected[conn.topic] = self.expected.get(conn.topic, 0) + int(count)
         self.warnings: list[str] = []  # the reader's own (raw.warnings) come first in the result
         self._warned: set[str] = set()
+        self._wants: dict[tuple[str, str], object] = {}  # (type, mapping field) -> decode_columns' want
+        self._plans: dict = {}  # decode_columns' fixed layouts, for this read's batches
 
     def warn_once(self, key: str, text: str) -> None:
         if key not in self._warned:
@@ -171,7 +278,9 @@ class Assembler:
             if conn.encoding == "json":
                 return flatten_messages([json.loads(batch.payload(i)) for i in range(len(batch))])
             if conn.msgtype not in m.TF_TYPES:
-                want = m.wanted_paths(conn.msgtype, rule.field if rule else "")
+                key = (conn.msgtype, rule.field if rule else "")
+                if key not in self._wants:  # one filter per type: the layouts are remembered by it
+                    self._wants[key] = m.wanted_paths(*key)
                 try:
                     return decode_columns(
                         self.raw.typestore,
@@ -180,7 +289,9 @@ class Assembler:
                         batch.buf,
                         batch.starts,
                         batch.sizes,
-                        want,
+                        self._wants[key],
+                        rows=batch.rows,
+                        plans=self._plans,
                     )
                 except Ragged:
                     pass
@@ -197,10 +308,17 @@ class Assembler:
             raise Damaged(f"topic {conn.topic}", f"cannot decode a {conn.msgtype} message: {exc}") from None
 
     # -- mapping ----------------------------------------------------------------------
-    def _acc(self, name: str, topic: str, columns, units, frame: str, rule) -> _Acc | None:
+    def _acc(
+        self, name: str, topic: str, columns, units, frame: str, rule, sized: bool = True
+    ) -> _Acc | None:
+        """The stream ``name``, made on its first batch; ``sized``: one message is one sample, so
+        the topic's expected message count sizes its arrays."""
         acc = self.accs.get(name)
         if acc is None:
-            acc = self.accs[name] = _Acc(topic, tuple(columns), tuple(units), frame, rule)
+            capacity = self.expected.get(topic, 0) if sized else 0
+            stamps = self.spec.time_source(rule) == "header"
+            series = _Series(len(tuple(columns)), capacity, stamps)
+            acc = self.accs[name] = _Acc(topic, tuple(columns), tuple(units), frame, rule, series)
         elif acc.columns != tuple(columns):
             self.warn_once(
                 f"cols:{name}",
@@ -226,7 +344,8 @@ class Assembler:
             prefix = rule.field.rstrip(".") + "."
             kind = m.SUBTYPE_KINDS.get(self._type_at(conn.msgtype, rule.field))
         if kind is not None and all(prefix + f in cols for f in kind.fields):
-            columns, units, values = kind.columns, kind.units, m.kind_values(cols, prefix, kind)
+            # the fields, each copied once into the stream's array (m.kind_values, without its stack)
+            columns, units, values = kind.columns, kind.units, [cols[prefix + f] for f in kind.fields]
         elif conn.msgtype == m.MULTI_ARRAY and not (rule and rule.field):
             data = cols.get("data")
             if not isinstance(data, np.ndarray):
@@ -250,7 +369,7 @@ class Assembler:
         frame = rule.frame if rule and rule.frame is not None else self._frame(cols, conn.topic)
         acc = self._acc(name, conn.topic, columns, units, frame, rule)
         if acc is not None:
-            acc.pieces.append(_Piece(batch.log_time, m.stamp_ns(cols), values))
+            acc.series.add(batch.log_time, m.stamp_ns(cols), values)
             info.streams.add(name)
 
     def _type_at(self, msgtype: str, path: str) -> str:
@@ -285,7 +404,7 @@ class Assembler:
                 continue
             acc = self._acc(name + suffix, conn.topic, joint_names, (unit,) * n_joints, frame, rule)
             if acc is not None:
-                acc.pieces.append(_Piece(batch.log_time, stamp, values.astype(np.float64)))
+                acc.series.add(batch.log_time, stamp, values.astype(np.float64))
                 info.streams.add(name + suffix)
 
     def _add_tf(self, conn, batch, cols, rule, info) -> None:
@@ -306,9 +425,10 @@ class Assembler:
                     continue
                 name = (rule.name + "/" if rule else "tf/") + key.lstrip("/")
                 frame = parent.item(int(np.flatnonzero(rows)[0]))
-                acc = self._acc(name, conn.topic, m.POSE_COLUMNS, m.POSE_UNITS, frame, rule)
+                # a transform message holds several frames: its count does not size one stream
+                acc = self._acc(name, conn.topic, m.POSE_COLUMNS, m.POSE_UNITS, frame, rule, sized=False)
                 if acc is not None:
-                    acc.pieces.append(_Piece(batch.log_time[rows], stamp[rows], values[rows]))
+                    acc.series.add(batch.log_time[rows], stamp[rows], values[rows])
                     info.streams.add(name)
             i += 1
 
@@ -399,14 +519,9 @@ class Assembler:
         return Log.from_streams(streams, events, segments, meta, warnings)
 
     def _stream(self, name: str, acc: _Acc) -> Stream | None:
-        log_time = np.concatenate([p.log_time for p in acc.pieces])
-        values = np.concatenate([p.values for p in acc.pieces])
-        use_header = self.spec.time_source(acc.rule) == "header" and all(
-            p.stamp is not None for p in acc.pieces
-        )
-        stamp = np.concatenate([p.stamp for p in acc.pieces]) if use_header else None
-        acc.pieces.clear()
-        if log_time.size > 1 and np.any(np.diff(log_time) < 0):
+        # the arrays are this stream's own (made or joined by the series): changed in place
+        log_time, stamp, values = acc.series.take()
+        if log_time.size > 1 and np.any(log_time[1:] < log_time[:-1]):
             order = np.argsort(log_time, kind="stable")
             log_time, values = log_time[order], values[order]
             stamp = stamp[order] if stamp is not None else None
@@ -414,11 +529,12 @@ class Assembler:
                 f"order:{name}", f"{name}: messages were stored out of time order; ordered by log time"
             )
         t = stamp if stamp is not None else log_time
+        del log_time  # not needed past the ordering: freed before the checks' temporaries
         offset = self.spec.offset_ns(acc.rule)
         if offset:
-            t = t + offset
+            t += offset
         if acc.rule and acc.rule.scale != 1.0:
-            values = values * acc.rule.scale
+            values *= acc.rule.scale
         self._check_times(name, t, "header stamps" if stamp is not None else "log times")
         return Stream(name, t, values, acc.columns, acc.units, acc.frame)
 
@@ -437,7 +553,7 @@ class Assembler:
             self.warnings.append(f"{name}: {dup} duplicate {what}")
         pos = dt[dt > 0]
         if pos.size >= 10:
-            med = float(np.median(pos))
+            med = _median(pos)
             gaps = np.flatnonzero(dt > 10 * med)
             if gaps.size:
                 g = int(gaps[0])
@@ -445,6 +561,19 @@ class Assembler:
                     f"{name}: {gaps.size} gaps longer than 10x the median period; the first, "
                     f"{dt[g] / 1e9:.3f} s, after sample {g}"
                 )
+
+
+def _median(a: np.ndarray) -> float:
+    """``np.median`` of a 1-D array that may be reordered: partitioned in place, not copied (the
+    time checks of a long stream need no second copy of its intervals). The middle values are
+    averaged with ``np.mean``, as ``np.median`` does, so the result is the same to the bit."""
+    n = a.shape[0]
+    half = n // 2
+    if n % 2:
+        a.partition(half)
+        return float(np.mean(a[half : half + 1]))
+    a.partition([half - 1, half])
+    return float(np.mean(a[half - 1 : half + 1]))
 
 
 def _meta_parts(payload: dict) -> tuple[dict, dict, list[Event], list[Segment]]:

@@ -1,28 +1,36 @@
 """MCAP container reader: records, chunks and message indexes, read without per-message objects.
 
-The data section is walked record by record with plain ``read`` calls (memory stays at
-one chunk). A chunk is decompressed (none / zstd / lz4 frame) and its CRC checked; the
-message index records that follow it give every message's offset inside the chunk, so a
-chunk's messages are located with numpy alone. Chunks without indexes, or holding
-channels not declared yet, are walked record by record. Schemas become typestore
+The data section is walked record by record with plain ``read`` calls (memory stays at a
+few chunks). A chunk is read, decompressed (none / zstd / lz4 frame) and its CRC checked on a
+worker thread while the walk goes on (``_Inflater``; the results are taken in file order, so
+the output does not depend on the threads); the message index records that follow it give
+every message's offset inside the chunk, so a chunk's messages are located with numpy alone,
+and a channel's records of one size are gathered in one go. Chunks without indexes, or
+holding channels not declared yet, are walked record by record. Schemas become typestore
 definitions (``ros2msg``, ``ros2idl``, ``ros1msg``); channels become connections.
 
-The summary section is used only for its statistics (``indexed_counts``) and, with
-``time_range``, for the chunk index; damage is reported with the byte offset of the
-record where it was found.
+The summary section is used for its statistics (``indexed_counts``, and ``expected_counts``
+for a whole read, which sizes the streams' arrays beforehand) and its chunk index (with
+``time_range``: which chunks to read and how many messages they hold); damage is reported
+with the byte offset of the record where it was found.
 """
 
 from __future__ import annotations
 
 import io
+import os
 import struct
+import threading
 import zlib
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .columnar import gather
+from .columnar import constant_rows, gather
 from .errors import Damaged, LogReadError
 from .raw import Connection, RawBatch, RawLog
 from .typestores import TypeCollector, ros2_name
@@ -33,10 +41,16 @@ OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA, OP_DATA_END = 0x07
 
 _ENCODINGS = {"cdr": "cdr", "ros1": "ros1", "json": "json"}
 _INDEX_ENTRY = np.dtype([("t", "<u8"), ("o", "<u8")])
+#: a message record after its opcode: length u64, channel u16, sequence u32, log time u64, ...
+_MESSAGE_HEAD = np.dtype(
+    {"names": ["length", "log_time"], "formats": ["<u8", "<u8"], "offsets": [0, 14], "itemsize": 22}
+)
 _LOOSE_BATCH = 65536  # messages outside chunks are handed on in batches of this size
 _SALVAGE_STEP = 1 << 16  # compressed bytes fed at a time when a cut chunk is salvaged
 _SCAN_WINDOW = 1 << 20  # bytes read at a time when scanning for the next valid record
 _COMPRESSIONS = (b"", b"zstd", b"lz4")
+_MAX_WORKERS = 4  # threads decompressing chunks beside the walk, at most
+_PREAD = hasattr(os, "pread")
 
 
 class _Buf:
@@ -87,14 +101,26 @@ class _Buf:
         return out
 
 
+_LOCAL = threading.local()
+
+
+def _zstd():
+    """This thread's zstd decompressor: made once, not once a chunk (a one-shot ``decompress``
+    starts each frame afresh, after an error too; one object is not shared between threads)."""
+    d = getattr(_LOCAL, "zstd", None)
+    if d is None:
+        import zstandard
+
+        d = _LOCAL.zstd = zstandard.ZstdDecompressor()
+    return d
+
+
 def _decompress(compression: str, data: bytes, size: int, place: str) -> bytes:
     try:
         if compression == "":
             out = data
         elif compression == "zstd":
-            import zstandard
-
-            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+            out = _zstd().decompress(data, max_output_size=size)
         elif compression == "lz4":
             import lz4.frame
 
@@ -152,6 +178,76 @@ def _chunk_header(body: bytes | memoryview, place: str) -> tuple[int, int, int, 
     return start, end, size, crc, compression, b.i, n
 
 
+def _inflate(body: bytes, place: str) -> bytes:
+    """A chunk record's content -> its records, decompressed, the CRC checked (``Damaged`` if not).
+
+    Runs on a worker thread: zstandard, lz4 and zlib.crc32 let go of the GIL on large buffers."""
+    b = _Buf(body, place)
+    b.u64(), b.u64()
+    size, crc = b.u64(), b.u32()
+    compression = b.string()
+    n = b.u64()
+    b.need(n)
+    data = _decompress(compression, memoryview(body)[b.i : b.i + n], size, place)
+    if crc and zlib.crc32(data) != crc:
+        raise Damaged(place, "CRC of the decompressed chunk does not match (corrupt chunk)")
+    return data
+
+
+def _read_inflate(fd: int, at: int, length: int, place: str) -> bytes:
+    """``_inflate`` of the chunk record content of ``length`` bytes at byte ``at`` of the open file
+    ``fd``, read there (``os.pread`` leaves the walk's file position alone)."""
+    body = os.pread(fd, length, at)
+    if len(body) != length:
+        raise Damaged(place, "the file ends inside the chunk (changed while read?)")
+    return _inflate(body, place)
+
+
+@dataclass
+class _Pending:
+    """A chunk the walk has met: its reading and decompression under way, its message indexes as
+    they come."""
+
+    pos: int
+    no: int  # its ordinal in the file, for warnings
+    data: Future
+    indexes: list[bytes] = field(default_factory=list)
+
+
+class _Inflater:
+    """Runs ``_inflate`` on a few threads (made on first use, for one read), or in the caller's
+    thread where the machine has one core or the file one chunk (``chunks``, from the chunk index;
+    None: not known). ``depth``: chunks read ahead of the one handed on.
+
+    One core is left to the walk and the decoding, which run in the caller's thread: on two
+    cores one worker keeps up with them, and a second one would only compete with them."""
+
+    def __init__(self, chunks: int | None = None) -> None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        self.workers = max(0, min(cores - 1, _MAX_WORKERS))
+        if chunks is not None and chunks < 2:  # nothing to overlap: no thread is worth starting
+            self.workers = 0
+        self.depth = max(1, 2 * self.workers)
+        self.pool: ThreadPoolExecutor | None = None
+
+    def submit(self, fn, *args) -> Future:
+        if self.workers:
+            if self.pool is None:
+                self.pool = ThreadPoolExecutor(self.workers, thread_name_prefix="mcap-inflate")
+            return self.pool.submit(fn, *args)
+        done: Future = Future()
+        try:
+            done.set_result(fn(*args))
+        except Exception as exc:  # handed on with the chunk, as a worker's would be
+            done.set_exception(exc)
+        return done
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
+
+
 class _McapFile:
     def __init__(self, path: Path, salvage: bool, time_range: tuple[int, int] | None) -> None:
         self.path = path
@@ -167,7 +263,8 @@ class _McapFile:
         self.metadata: dict[str, dict[str, str]] = {}
         self.counts: dict[int, int] = {}
         self.chunk_ranges: list[tuple[int, int, int]] = []  # (start_ns, end_ns, offset) from the index
-        self.chunk_indexes: dict[int, list[int]] = {}  # chunk offset -> its message index offsets (salvage)
+        #: chunk offset -> (channel, offset) of its message index records, from the chunk index
+        self.chunk_indexes: dict[int, list[tuple[int, int]]] = {}
         self.chunk_no = -1  # the ordinal of the last chunk the walk met, for warnings
 
     # -- records ---------------------------------------------------------------------
@@ -243,14 +340,14 @@ class _McapFile:
                 elif op == OP_CHUNK_INDEX:
                     start_t, end_t, offset = b.u64(), b.u64(), b.u64()
                     self.chunk_ranges.append((start_t, end_t, offset))
-                    if self.salvage:  # where its message indexes are, to count what a damaged chunk loses
-                        b.u64()
-                        end_map = b.u32() + b.i
-                        idx = []
-                        while b.i < end_map:
-                            b.u16()
-                            idx.append(b.u64())
-                        self.chunk_indexes[offset] = idx
+                    # where its message indexes are: to count what a damaged chunk loses, and what
+                    # the chunks of a time range hold
+                    b.u64()
+                    end_map = b.u32() + b.i
+                    idx = []
+                    while b.i < end_map:
+                        idx.append((b.u16(), b.u64()))
+                    self.chunk_indexes[offset] = idx
                 pos += 9 + length
         except Damaged as exc:
             self.warnings.append(f"{exc.place}: {exc.problem}; the summary is ignored")
@@ -259,6 +356,31 @@ class _McapFile:
             self.chunk_indexes.clear()
             if self.salvage:
                 self._rescue_definitions(pos + 1, end)
+
+    def counts_in_range(self) -> dict[int, int]:
+        """Messages per channel in the chunks that ``time_range`` keeps, from their message index
+        records (located by the chunk index); empty where any of them cannot be read as one."""
+        counts: dict[int, int] = {}
+        skip = self._skipped_chunks()
+        try:
+            with open(self.path, "rb") as f:
+                for _s, _e, offset in self.chunk_ranges:
+                    if offset in skip:
+                        continue
+                    if offset not in self.chunk_indexes:
+                        return {}
+                    for cid, at in self.chunk_indexes[offset]:
+                        f.seek(at)
+                        head = f.read(15)
+                        if len(head) < 15:
+                            return {}
+                        op, length, channel, nbytes = struct.unpack("<BQHI", head)
+                        if op != OP_MESSAGE_INDEX or channel != cid or nbytes != length - 6 or nbytes % 16:
+                            return {}
+                        counts[cid] = counts.get(cid, 0) + nbytes // 16
+        except OSError:
+            return {}
+        return counts
 
     def _rescue_definitions(self, start: int, end: int) -> None:
         """Salvage after a damaged summary record: the schema and channel records still whole in the
@@ -315,43 +437,69 @@ class _McapFile:
                 self.warnings.append(f"{exc.place}: {exc.problem}; dropped everything from there on")
 
     def _walk(self) -> Iterator[RawBatch]:
+        inflater = _Inflater(len(self.chunk_ranges) if self.chunk_ranges else None)
+        try:
+            yield from self._records(inflater)
+        finally:
+            inflater.close()
+
+    def _records(self, inflater: _Inflater) -> Iterator[RawBatch]:
+        """The records of the data section, in file order.
+
+        A chunk is handed to ``inflater`` (read, decompressed and its CRC checked on a worker
+        thread) as soon as the walk meets it, and its messages are handed on once
+        ``inflater.depth`` later chunks have been met, or before any record outside chunks,
+        damage, or the end: the batches come in file order whatever the threads do, and only
+        reading and decompression run beside the walk (every schema, channel, batch and warning
+        is made here, in order).
+        """
         pos = len(MAGIC)
-        held: tuple[int, bytes] | None = None  # a chunk (offset, record) waiting for its message indexes
-        indexes: list[bytes] = []
+        pending: deque[_Pending] = deque()  # chunks read, oldest first, not yet handed on
+        current: _Pending | None = None  # the chunk whose message indexes are being read
         loose: dict[int, tuple[list, list]] = {}
         skip = self._skipped_chunks()
-        chunk = self._chunk if not self.salvage else self._chunk_or_skip
+        in_flight = inflater.depth
         while pos < self.size:
             try:
                 op, length = self.record_at(pos)
                 if self.salvage:
                     self._check_record(pos, op, length)
             except Damaged as exc:
-                if not self.salvage:
+                while pending and (self.salvage or pending[0] is not current):
+                    yield from self._hand_on(pending.popleft())  # what came before, in order
+                current = None
+                if not self.salvage:  # the chunk right before it is not read: this damage is reported
                     raise
-                if held is not None:
-                    yield from chunk(*held, indexes)
-                    held, indexes = None, []
                 nxt = yield from self._after_damage(pos, exc)
                 if nxt is None:
                     break
                 pos = nxt
                 continue
             if op == OP_MESSAGE_INDEX:
-                if held is not None:
-                    indexes.append(self.content(length))
+                if current is not None:
+                    current.indexes.append(self.content(length))
                 pos += 9 + length
                 continue
-            if held is not None:
-                yield from chunk(*held, indexes)
-                held, indexes = None, []
+            current = None
             if op in (OP_DATA_END, OP_FOOTER):
                 break
             if op == OP_CHUNK:
                 self.chunk_no += 1
-                held = None if pos in skip else (pos, self.content(length))
+                if pos not in skip:
+                    place = f"chunk at byte {pos}"
+                    if _PREAD:  # read on the worker too: the walk goes on to the message indexes
+                        job = inflater.submit(_read_inflate, self.f.fileno(), pos + 9, length, place)
+                    else:
+                        job = inflater.submit(_inflate, self.content(length), place)
+                    current = _Pending(pos, self.chunk_no, job)
+                    pending.append(current)
                 pos += 9 + length
+                while len(pending) > in_flight and pending[0] is not current:  # its indexes follow
+                    yield from self._hand_on(pending.popleft())
                 continue
+            while pending:  # a record outside chunks: the chunks before it first
+                yield from self._hand_on(pending.popleft())
+            self.f.seek(pos + 9)  # handing on may have read elsewhere in the file
             body = self.content(length)
             b = _Buf(body, f"record at byte {pos}")
             try:
@@ -379,8 +527,8 @@ class _McapFile:
                     raise
                 self.warnings.append(f"{exc.place}: {exc.problem}; skipped this record")
             pos += 9 + length
-        if held is not None:
-            yield from chunk(*held, indexes)
+        while pending:
+            yield from self._hand_on(pending.popleft())
         for cid, (ts, ps) in loose.items():
             if ts:
                 yield RawBatch.from_payloads(cid, np.array(ts, dtype=np.int64), ps)
@@ -403,8 +551,10 @@ class _McapFile:
                     return
         raise Damaged(f"chunk at byte {pos}", "the chunk's length does not match its fields (corrupt header)")
 
-    def _chunk_name(self, pos: int, body: bytes | None) -> str:
-        """``chunk at byte 4096 (chunk 3, log time a to b ns)``; times from the index, else its header."""
+    def _chunk_name(self, pos: int, body: bytes | None, no: int | None = None) -> str:
+        """``chunk at byte 4096 (chunk 3, log time a to b ns)``; times from the index, else its header.
+
+        ``no``: the chunk's ordinal, when the walk has gone past it (default: the last chunk met)."""
         times = next(((s, e) for s, e, off in self.chunk_ranges if off == pos), None)
         if times is None and body is None:
             self.f.seek(pos + 9)
@@ -412,7 +562,7 @@ class _McapFile:
         if times is None and len(body) >= 16:
             times = struct.unpack_from("<QQ", body, 0)
         span = f", log time {times[0]} to {times[1]} ns" if times else ""
-        return f"chunk at byte {pos} (chunk {self.chunk_no}{span})"
+        return f"chunk at byte {pos} (chunk {self.chunk_no if no is None else no}{span})"
 
     @staticmethod
     def _indexed_count(indexes: list[bytes]) -> int | None:
@@ -435,7 +585,7 @@ class _McapFile:
         if lost is None and pos in self.chunk_indexes:
             recs = []
             try:
-                for off in self.chunk_indexes[pos]:
+                for _cid, off in self.chunk_indexes[pos]:
                     op, length = self.record_at(off)
                     if op != OP_MESSAGE_INDEX:
                         return None
@@ -445,14 +595,19 @@ class _McapFile:
             lost = self._indexed_count(recs)
         return lost
 
-    def _chunk_or_skip(self, pos: int, body: bytes, indexes: list[bytes]) -> Iterator[RawBatch]:
-        """Salvage: a chunk's batches, or none and a warning when it fails its CRC or does not decompress."""
+    def _hand_on(self, chunk: _Pending) -> Iterator[RawBatch]:
+        """A chunk's batches, once its decompression is done. Salvage: none, and a warning, when it
+        fails its CRC, does not decompress or its records cannot be read."""
+        if not self.salvage:
+            yield from self._chunk(chunk.pos, chunk.data.result(), chunk.indexes)
+            return
         try:
-            batches = list(self._chunk(pos, body, indexes))
+            batches = list(self._chunk(chunk.pos, chunk.data.result(), chunk.indexes))
         except Damaged as exc:
-            lost = self._lost_in(pos, indexes)
+            lost = self._lost_in(chunk.pos, chunk.indexes)
             count = f"{lost} messages lost" if lost is not None else "its messages lost (count unknown)"
-            self.warnings.append(f"{self._chunk_name(pos, body)}: {exc.problem}; dropped the chunk, {count}")
+            name = self._chunk_name(chunk.pos, None, chunk.no)
+            self.warnings.append(f"{name}: {exc.problem}; dropped the chunk, {count}")
             return
         yield from batches
 
@@ -598,17 +753,9 @@ class _McapFile:
         t0, t1 = self.time_range
         return {off for start, end, off in self.chunk_ranges if end < t0 or start >= t1}
 
-    def _chunk(self, pos: int, body: bytes, indexes: list[bytes]) -> Iterator[RawBatch]:
+    def _chunk(self, pos: int, data: bytes, indexes: list[bytes]) -> Iterator[RawBatch]:
+        """The batches of a chunk's decompressed records (``_inflate``)."""
         place = f"chunk at byte {pos}"
-        b = _Buf(body, place)
-        b.u64(), b.u64()
-        size, crc = b.u64(), b.u32()
-        compression = b.string()
-        n = b.u64()
-        b.need(n)
-        data = _decompress(compression, bytes(b.d[b.i : b.i + n]), size, place)
-        if crc and zlib.crc32(data) != crc:
-            raise Damaged(place, "CRC of the decompressed chunk does not match (corrupt chunk)")
         buf = np.frombuffer(data, dtype=np.uint8)
         located = self._from_indexes(indexes, buf, place)
         if located is None:
@@ -628,7 +775,9 @@ class _McapFile:
             if cid not in self.connections or nbytes != len(rec) - 6 or nbytes % 16:
                 return None  # channel declared inside the chunk, or an odd index: walk instead
             entries = np.frombuffer(rec, dtype=_INDEX_ENTRY, offset=6)
-            offsets = np.sort(entries["o"].astype(np.int64))  # recorded order, not index order
+            offsets = entries["o"].astype(np.int64)
+            if np.any(offsets[1:] < offsets[:-1]):  # recorded order, not index order
+                offsets = np.sort(offsets, kind="stable")
             if offsets.size and (
                 offsets[0] < 0 or offsets[-1] + 31 > buf.size or np.any(buf[offsets] != OP_MESSAGE)
             ):
@@ -673,12 +822,33 @@ class _McapFile:
 
     def _batch(self, cid: int, buf: np.ndarray, offsets: np.ndarray, place: str) -> RawBatch:
         # message record: opcode u8, length u64, channel u16, sequence u32, log_time u64, publish u64, data
-        head = gather(buf, offsets + 1, 22)
-        lengths = head[:, 0:8].copy().view("<u8").reshape(-1).astype(np.int64)
-        log_time = head[:, 14:22].copy().view("<u8").reshape(-1).astype(np.int64)
+        same = _same_size(buf, offsets)
+        if same is not None:
+            return RawBatch(cid, same[0], buf, offsets + 31, same[1], rows=same[2])
+        head = gather(buf, offsets + 1, 22).view(_MESSAGE_HEAD).reshape(-1)
+        lengths = head["length"].astype(np.int64)
+        log_time = head["log_time"].astype(np.int64)
         if np.any(lengths < 22) or np.any(offsets + 9 + lengths > buf.size):
             raise Damaged(place, f"a message record of channel {cid} is too short or runs past the chunk")
         return RawBatch(cid, log_time, buf, offsets + 31, lengths - 22)
+
+
+def _same_size(buf: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(log times, payload sizes, payload rows) of message records that all have the first one's
+    length, gathered whole in one go; None when they do not (the caller checks each record)."""
+    n = offsets.shape[0]
+    if n == 0 or int(offsets[0]) < 0 or int(offsets[0]) + 9 > buf.shape[0]:
+        return None
+    (length,) = struct.unpack_from("<Q", buf, int(offsets[0]) + 1)
+    width = 9 + length
+    # records of one chunk do not overlap: n of them fill at most the chunk (this bounds the gather)
+    if length < 22 or n * width > buf.shape[0] or int(offsets.max()) + width > buf.shape[0]:
+        return None
+    records = gather(buf, offsets, width)
+    if not constant_rows(records[:, 1:9]):
+        return None
+    log_time = records[:, 1:23].view(_MESSAGE_HEAD)[:, 0]["log_time"].astype(np.int64)
+    return log_time, np.full(n, length - 22, dtype=np.int64), records[:, 31:]
 
 
 def read_mcap(path: str | Path, salvage: bool = False, time_range: tuple[int, int] | None = None) -> RawLog:
@@ -699,6 +869,9 @@ def read_mcap(path: str | Path, salvage: bool = False, time_range: tuple[int, in
     # schemas and channels may be declared anywhere before their messages; the typestore is
     # completed lazily, when the first batch needs it, via this small wrapper.
     raw = RawLog(str(p), "mcap", mf.connections, mf.types.store, iter(()), mf.warnings, {}, mf.counts)
+    # what the batches will bring, to size the streams' arrays: every message (the statistics), or
+    # those of the chunks a time range keeps (their message indexes)
+    raw.expected_counts = dict(mf.counts) if time_range is None else mf.counts_in_range()
 
     def run() -> Iterator[RawBatch]:
         known: set[str] = set()

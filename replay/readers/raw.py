@@ -40,6 +40,9 @@ class RawBatch:
     buf: np.ndarray  # (B,) uint8
     starts: np.ndarray  # (N,) int64
     sizes: np.ndarray  # (N,) int64
+    #: the payloads already gathered, an (N, size) uint8 array (rows contiguous), where every
+    #: message has one size and the container reader had to gather them anyway; else None
+    rows: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.log_time.shape[0])
@@ -79,3 +82,7 @@ class RawLog:
     metadata: dict[str, Any] = field(default_factory=dict)
     #: messages per connection as the container's index states, where it has one
     indexed_counts: dict[int, int] = field(default_factory=dict)
+    #: messages per connection that ``batches`` will yield, where the container knows it beforehand
+    #: (a whole MCAP file's statistics): the assembler sizes each stream's arrays by it. A count
+    #: that turns out too small or too large costs memory or a copy, never a wrong result.
+    expected_counts: dict[int, int] = field(default_factory=dict)

@@ -142,6 +142,7 @@ def read_rosbag2(path: str | Path, salvage: bool = False) -> RawLog:
             raise LogReadError(f, "", "a storage file listed in metadata.yaml is missing")
     types = TypeCollector(ros1=False)
     raw = RawLog(str(p), f"ros2-{storage}", connections, types.store, iter(()), warnings, {}, counts)
+    raw.expected_counts = dict(counts)  # the bag is read whole: metadata.yaml's counts size the arrays
     by_topic = {c.topic: c.id for c in connections.values()}
     if isinstance(info.get("custom_data"), dict):
         raw.metadata["custom_data"] = dict(info["custom_data"])

@@ -49,9 +49,9 @@ class TypeCollector:
         except Exception as exc:  # rosbags raises several parser error types
             self.warnings.append(f"the definition of {msgtype} in the file cannot be parsed: {exc}")
             return
-        new = {k: v for k, v in types.items() if k not in self.store.fielddefs}
+        new = tuple(sorted(k for k in types if k not in self.store.fielddefs))
         try:
-            self.store.register(new)
+            _insert(self.store, _compiled(("file", text, name, fmt), new))
         except TypesysError as exc:
             self.warnings.append(f"the definition of {msgtype} in the file conflicts: {exc}")
         except MemoryError:
@@ -73,7 +73,7 @@ class TypeCollector:
             missing[name] = base.fielddefs[name]
             todo += _refs(base.fielddefs[name])
         if missing:
-            self.store.register(missing)
+            _insert(self.store, _compiled(("base", self.ros1), tuple(sorted(missing))))
         return self.store
 
 
@@ -83,6 +83,31 @@ def _parse(text: str, name: str, fmt: str) -> dict:
     same schemas (the assembly preset opens 45). The result is shared, so callers copy before
     changing it (``add_msgdef`` builds a new dict)."""
     return get_types_from_idl(text) if fmt == "idl" else get_types_from_msg(text, name)
+
+
+@lru_cache(maxsize=512)
+def _compiled(source: tuple, names: tuple[str, ...]) -> Typestore:
+    """The types ``names`` of a definition, registered (compiled to Python classes) once per process.
+
+    ``source`` is ``("file", text, name, fmt)``, a definition parsed by ``_parse``, or ``("base",
+    ros1)``, rosbags' store. Registering compiles each type with ``exec``, which costs more than
+    reading a small file; the same schemas recur in every file of a sweep and in every read of
+    one file. The store returned is shared: callers copy its entries (``_insert``)."""
+    if source[0] == "file":
+        parsed = _parse(*source[1:])
+    else:
+        parsed = _base(source[1]).fielddefs
+    scratch = get_typestore(Stores.EMPTY)
+    scratch.register({k: parsed[k] for k in names})
+    return scratch
+
+
+def _insert(store: Typestore, compiled: Typestore) -> None:
+    """Add the compiled types to ``store``, as ``Typestore.register`` would (none is there yet)."""
+    for name, fielddef in compiled.fielddefs.items():
+        if name not in store.fielddefs:
+            store.fielddefs[name] = fielddef
+            store.types[name] = compiled.types[name]
 
 
 def _refs(fielddef: tuple) -> list[str]:
