@@ -297,7 +297,8 @@ def _hand_over_job(job: Job, log: Any, pipeline: Any) -> Run:
 
     name = job.scenario or str(log.metadata.get("scenario", ""))
     scen = get_scenario(name) if job.scenario else scenarios().get(name)
-    if scen is None or scen.hand_over is None:
+    setup = scen.hand_over_setup() if scen is not None else None
+    if scen is None or setup is None:
         offered = ", ".join(k for k, v in scenarios().items() if v.hand_over is not None)
         raise ValueError(
             f"a hand-over needs a log of a scenario that can rebuild its world from a log ({offered}), "
@@ -307,7 +308,7 @@ def _hand_over_job(job: Job, log: Any, pipeline: Any) -> Run:
     return run_hand_over(
         log,
         pipeline,
-        scen.hand_over,
+        setup,
         float(job.from_s or 0.0),
         rate_hz=job.rate_hz or scen.rate_hz,
         seed=job.seed,

@@ -93,14 +93,15 @@ def fit_partner(paths: Sequence[str | Path], scenario: str = "") -> PartnerFit:
             "choose one with --scenario"
         )
     scen = get_scenario(name)
-    if scen.fit_partner is None:
+    fit = scen.fitter()
+    if fit is None:
         raise ValueError(f"scenario {scen.name!r} has no partner fit (Scenario.fit_partner)")
     groups: dict[str, list[tuple[str, Log]]] = {}
     for path, log in logs:
         groups.setdefault(str(log.metadata.get("participant", "")), []).append((path, log))
     fits = []
     for participant in sorted(groups, key=lambda p: (len(p), p)):
-        params, quality = scen.fit_partner(groups[participant])
+        params, quality = fit(groups[participant])
         fits.append(ParticipantFit(participant, len(groups[participant]), dict(params), dict(quality)))
     return PartnerFit(scen.name, tuple(Path(p).name for p, _ in logs), tuple(fits))
 

@@ -32,6 +32,10 @@ class ClosedLoopSetup(Protocol):
     def __call__(self, metadata: dict, seed: int) -> tuple[World[Any, Any], HumanModel[Any], dict]: ...
 
 
+#: a partner fit: one participant's trials ``[(path, log), ...]`` -> (parameters, quality)
+PartnerFitter = Callable[[list[tuple[str, Log]]], tuple[dict[str, Any], dict[str, float]]]
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A study's task. ``closed_loop(metadata, seed)`` gives the ``(world, human, scenario)`` that
@@ -52,11 +56,14 @@ class Scenario:
     partner: dict[str, str] = field(default_factory=dict)
     #: one participant's recorded trials ``[(path, log), ...]`` -> the partner model's parameters
     #: (name -> ``replay.partner_fit.Estimate``) and the fit's quality (name -> value); None: the
-    #: scenario cannot fit its person to recordings (``replay fit-partner``)
-    fit_partner: Callable[[list[tuple[str, Log]]], tuple[dict[str, Any], dict[str, float]]] | None = None
+    #: scenario cannot fit its person to recordings (``replay fit-partner``). A function, or its spec
+    #: (``package.module:fit``), imported when first used: a study's fit may then import the study's
+    #: own scenario module without a cycle, as a study file's training step does
+    fit_partner: PartnerFitter | str | None = None
     #: a recording's world and person at a tick, to continue it in closed loop
-    #: (``replay.handover.HandOverSetup``: ``replay run --closed-loop --from S``); None: not offered
-    hand_over: HandOverSetup | None = None
+    #: (``replay.handover.HandOverSetup``: ``replay run --closed-loop --from S``), or its spec;
+    #: None: not offered
+    hand_over: HandOverSetup | str | None = None
     #: replay fidelity: the world streams a re-simulation is compared with the recording on, each
     #: with how many leading columns (3: a position in m, or a force in N) -> ``replay fidelity``
     fidelity: dict[str, int] = field(default_factory=dict)
@@ -64,6 +71,14 @@ class Scenario:
     #: function of a log's metadata that names it (its condition, say): what ``replay fidelity``
     #: re-simulates them with unless told otherwise ("" where none is known)
     recorded_pipeline: str | Callable[[dict], str] = ""
+
+    def fitter(self) -> PartnerFitter | None:
+        """``fit_partner`` as a function (a spec imported), or None."""
+        return _hook(self.fit_partner)
+
+    def hand_over_setup(self) -> HandOverSetup | None:
+        """``hand_over`` as a function (a spec imported), or None."""
+        return _hook(self.hand_over)
 
     def recorded_pipeline_for(self, metadata: dict) -> str:
         """The controller that drove the robot of a log with ``metadata`` ("" where unknown)."""
@@ -73,6 +88,15 @@ class Scenario:
     @property
     def builtin(self) -> bool:
         return is_ours(self.synthesize)
+
+
+def _hook(hook: Any) -> Any:
+    """A scenario's hook: the function itself, or the one its spec names (imported once)."""
+    if isinstance(hook, str):
+        from .plugins import load_spec
+
+        return load_spec(hook)
+    return hook
 
 
 def _adapt(name: str, obj: Any) -> Scenario:

@@ -82,7 +82,7 @@ def test_before_the_hand_over_the_world_is_the_recording_and_the_pipeline_decide
     path = _plain_reach(logs)
     recorded = open_log(path)
     scen = get_scenario("reaching")
-    run = run_hand_over(recorded, make_pipeline("complementary-goal"), scen.hand_over, 0.8, 100.0, 0)
+    run = run_hand_over(recorded, make_pipeline("complementary-goal"), scen.hand_over_setup(), 0.8, 100.0, 0)
     t_hand = recorded.start_ns + 800_000_000
     hand_rec, hand_run = recorded["hand/pose"], run.world["hand/pose"]
     # the recording at the replayed ticks (120 Hz held at 100 Hz ticks), then the re-simulated hand
@@ -105,7 +105,7 @@ def test_the_fitted_person_continues_a_reach_under_way_without_a_jump(logs, part
     scen = get_scenario("reaching")
     for from_s in (0.9, 1.1):
         run = run_hand_over(
-            recorded, make_pipeline("still"), scen.hand_over, from_s, 100.0, 0, partner=fitted
+            recorded, make_pipeline("still"), scen.hand_over_setup(), from_s, 100.0, 0, partner=fitted
         )
         t_hand = recorded.start_ns + int(from_s * 1e9)
         # the rest of the reach follows the recording to a few mm (the noise is 0.5-2 mm; the closed
@@ -167,7 +167,7 @@ def test_mistakes_are_one_line_each(logs, partner, tmp_path):
 def test_the_hand_over_tick_is_on_the_log_s_grid(logs):
     recorded = open_log(_plain_reach(logs))
     scen = get_scenario("reaching")
-    run = run_hand_over(recorded, make_pipeline("still"), scen.hand_over, 0.8049, 100.0, 0)
+    run = run_hand_over(recorded, make_pipeline("still"), scen.hand_over_setup(), 0.8049, 100.0, 0)
     assert run.outputs.metadata["hand_over_s"] == pytest.approx(0.81)
     ticks = pd.Series(np.diff(run.outputs["intent/probs"].t_ns))
     assert set(ticks) == {10_000_000}

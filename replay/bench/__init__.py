@@ -375,7 +375,7 @@ def run_benchmarks(
     (``SECTIONS``) but those named in ``skip``."""
     from .. import __version__
 
-    known = SECTIONS.names()
+    known = [*SECTIONS.names(), "handover"]
     unknown = sorted(set(skip) - set(known))
     if unknown:
         raise ValueError(f"--skip {unknown[0]!r}: no such bench section; known: {', '.join(known)}")
@@ -406,6 +406,12 @@ def run_benchmarks(
             result["cluster"] = process_cluster_benchmark(
                 sweep_jobs, work / "cluster", repeats=sweep_repeats, rate_hz=sweep_rate_hz
             )
+        if "handover" not in skip:
+            from .handover import handover_benchmark
+
+            if progress:
+                print("hand-over benchmark (fit, replay then closed loop, fidelity)", file=sys.stderr)
+            result["handover"] = handover_benchmark(work, progress)
         for name, section in SECTIONS.items().items():
             if name in skip:
                 continue
@@ -458,6 +464,16 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
             f"  serial {c['serial_s']} s, cluster {c['cluster_s']} s: x{c['speedup']} "
             f"(start-up {c['startup_s']} s); identical files: {c['identical']}",
         ]
+    if "handover" in result:
+        lines.append(
+            "hand-over (per scenario: fit per log; replayed to half, then closed loop; fidelity from 0 s):"
+        )
+        for name, h in result["handover"].items():
+            rms = ", ".join(f"{k} {v:.3g}" for k, v in h["fidelity"]["stream_rms"].items())
+            lines.append(
+                f"  {name}: fit {h['fit_ms_per_log']} ms a log, hand-over"
+                f" x{h['handover_x_realtime']} real time; fidelity RMS {rms}"
+            )
     for section in SECTIONS.items().values():
         if section.key in result:
             lines += section.summary_lines(result[section.key])

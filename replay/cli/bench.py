@@ -32,7 +32,9 @@ def bench(
     skip: Annotated[
         list[str] | None,
         typer.Option(
-            "--skip", help="A study's section to leave out (repeatable): a name from group hrc_replay.bench."
+            "--skip",
+            help="A section to leave out (repeatable): a study's (a name from group hrc_replay.bench) or "
+            "'handover' (fitted partners and hand-over runs).",
         ),
     ] = None,
 ) -> None:

@@ -472,20 +472,6 @@ __all__ = [
 ]
 
 
-def _fit(trials: list[tuple[str, Log]]) -> tuple[dict, dict[str, float]]:
-    """One participant's fitted person (``replay.studies.assembly.fit``)."""
-    from .fit import fit
-
-    return fit(trials)
-
-
-def _hand_over(log: Log, t_ns: int, partner: dict | None, seed: int):
-    """The assembly station and person of a log at a tick (``replay.studies.assembly.handover``)."""
-    from .handover import hand_over
-
-    return hand_over(log, t_ns, partner, seed)
-
-
 def _from_recording(log: Log) -> Log | None:
     from .recorded import adopt  # a recorded station's arrays as this scenario's streams
 
@@ -502,8 +488,8 @@ SCENARIO = registry.Scenario(
     max_s=MAX_S,
     from_recording=_from_recording,
     partner=dict(PARTNER_KNOBS),
-    fit_partner=_fit,
-    hand_over=_hand_over,
+    fit_partner="replay.studies.assembly.fit:fit",  # imported when first used
+    hand_over="replay.studies.assembly.handover:hand_over",
     fidelity={"hand/pose": 3, "robot/ee_pose": 3},
     recorded_pipeline=lambda metadata: str(metadata.get("pipeline") or ""),  # synthesize records it
 )

@@ -235,20 +235,6 @@ def synthesize(
     return Log.from_streams(streams, world.events(state), segments, meta)
 
 
-def _fit(trials: list[tuple[str, Log]]) -> tuple[dict, dict[str, float]]:
-    """The co-manipulation person fitted to recorded trials (``replay.studies.comanipulation.fit``)."""
-    from .fit import fit
-
-    return fit(trials)
-
-
-def _hand_over(log: Log, t_ns: int, partner: dict | None, seed: int):
-    """The co-manipulation world and person of a log at a tick (``...comanipulation.handover``)."""
-    from .handover import hand_over
-
-    return hand_over(log, t_ns, partner, seed)
-
-
 #: the scenario as the registry knows it (entry point ``hrc_replay.scenarios``, name "comanipulation")
 SCENARIO = registry.Scenario(
     "comanipulation",
@@ -258,8 +244,8 @@ SCENARIO = registry.Scenario(
     rate_hz=CONTROL_HZ,
     max_s=MAX_S,
     partner=dict(PARTNER_KNOBS),
-    fit_partner=_fit,
-    hand_over=_hand_over,
+    fit_partner="replay.studies.comanipulation.fit:fit",  # imported when first used
+    hand_over="replay.studies.comanipulation.handover:hand_over",
     # the box's position (m) and the human's force on its handle (N), world frame
     fidelity={"object/pose": 3, "human/wrench": 3},
     recorded_pipeline=lambda metadata: str(metadata.get("pipeline") or ""),  # synthesize records it

@@ -228,20 +228,6 @@ __all__ = [
 ]
 
 
-def _fit(trials: list[tuple[str, Log]]) -> tuple[dict, dict[str, float]]:
-    """The co-transport person fitted to recorded trials (``replay.studies.cotransport.fit``)."""
-    from .fit import fit
-
-    return fit(trials)
-
-
-def _hand_over(log: Log, t_ns: int, partner: dict | None, seed: int):
-    """The co-transport world and person of a log at a tick (``replay.studies.cotransport.handover``)."""
-    from .handover import hand_over
-
-    return hand_over(log, t_ns, partner, seed)
-
-
 #: the scenario as the registry knows it (entry point ``hrc_replay.scenarios``, name "cotransport")
 SCENARIO = registry.Scenario(
     "cotransport",
@@ -251,8 +237,8 @@ SCENARIO = registry.Scenario(
     rate_hz=CONTROL_HZ,
     max_s=MAX_S,
     partner=dict(PARTNER_KNOBS),
-    fit_partner=_fit,
-    hand_over=_hand_over,
+    fit_partner="replay.studies.cotransport.fit:fit",  # imported when first used
+    hand_over="replay.studies.cotransport.handover:hand_over",
     # the replay fidelity's streams: the grasp point's position (m) and the person's force (N)
     fidelity={"robot/ee_pose": 3, "human/wrench": 3},
     # the demonstrations' robot: each log's own teleoperator, at the settings its metadata stores

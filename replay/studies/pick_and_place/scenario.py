@@ -333,20 +333,6 @@ def synthesize(
     return Log.from_streams(list(run.world.streams.values()), list(run.world.events), metadata=meta)
 
 
-def _fit(trials: list[tuple[str, Log]]) -> tuple[dict, dict[str, float]]:
-    """The person fitted to one participant's trials (``replay.studies.pick_and_place.fit``)."""
-    from .fit import fit
-
-    return fit(trials)
-
-
-def _hand_over(log: Log, t_ns: int, partner: dict | None, seed: int):
-    """The pick-and-place world and person of a log at a tick (``...pick_and_place.handover``)."""
-    from .handover import hand_over
-
-    return hand_over(log, t_ns, partner, seed)
-
-
 #: the streams a re-simulation is compared with the recording on (``replay fidelity``): the hand,
 #: the end effector and the objects, each a position (m, world frame); the study records no force
 FIDELITY = {
@@ -370,8 +356,8 @@ SCENARIO = registry.Scenario(
     rate_hz=RATE_HZ,
     max_s=MAX_S,
     partner=dict(PARTNER_KNOBS),  # the knobs a study's sensitivity grid may set
-    fit_partner=_fit,
-    hand_over=_hand_over,
+    fit_partner="replay.studies.pick_and_place.fit:fit",  # imported when first used
+    hand_over="replay.studies.pick_and_place.handover:hand_over",
     fidelity=dict(FIDELITY),
     recorded_pipeline=_recorded_pipeline,
 )

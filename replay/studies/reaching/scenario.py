@@ -124,20 +124,6 @@ def closed_loop_setup(metadata: dict, seed: int) -> tuple[ReachingWorld, Reachin
     return ReachingWorld(objects), human, task
 
 
-def _fit(trials: list[tuple[str, Log]]) -> tuple[dict, dict[str, float]]:
-    """The reaching person fitted to recorded trials (``replay.studies.reaching.fit``)."""
-    from .fit import fit
-
-    return fit(trials)
-
-
-def _hand_over(log: Log, t_ns: int, partner: dict | None, seed: int):
-    """The reaching world and person of a log at a tick (``replay.studies.reaching.handover``)."""
-    from .handover import hand_over
-
-    return hand_over(log, t_ns, partner, seed)
-
-
 #: the scenario as the registry knows it (entry point ``hrc_replay.scenarios``, name "reaching")
 SCENARIO = registry.Scenario(
     "reaching",
@@ -145,8 +131,8 @@ SCENARIO = registry.Scenario(
     synthesize,
     closed_loop_setup,
     partner=PARTNER,
-    fit_partner=_fit,
-    hand_over=_hand_over,
+    fit_partner="replay.studies.reaching.fit:fit",  # imported when first used
+    hand_over="replay.studies.reaching.handover:hand_over",
     fidelity={"hand/pose": 3},
     recorded_pipeline="still",  # the synthesised trials have no robot: it stays at its home
 )

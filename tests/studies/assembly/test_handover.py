@@ -154,7 +154,7 @@ def _noise_free(p: int = 2) -> Log:
 def _hand(log: Log, from_s: float, partner=None, seed: int = 0):
     scen = get_scenario("assembly")
     pipe = make_pipeline(str(log.metadata["pipeline"]))
-    return run_hand_over(log, pipe, scen.hand_over, from_s, scen.rate_hz, seed, scen.max_s, partner)
+    return run_hand_over(log, pipe, scen.hand_over_setup(), from_s, scen.rate_hz, seed, scen.max_s, partner)
 
 
 def _after(log: Log, run, name: str, tick: int, seconds: float) -> float:

@@ -116,7 +116,7 @@ def test_a_log_re_simulated_from_0_s_with_its_controller_stays_near_the_recordin
 def _run(path, partner: dict | None, seed: int = 0):
     log = open_log(path)
     return log, run_hand_over(
-        log, make_pipeline("comanip-passive"), get_scenario("comanipulation").hand_over, HAND_S,
+        log, make_pipeline("comanip-passive"), get_scenario("comanipulation").hand_over_setup(), HAND_S,
         rate_hz=CONTROL_HZ, seed=seed, max_s=MAX_S, partner=partner,
     )  # fmt: skip
 

@@ -163,7 +163,8 @@ def test_resimulated_with_the_fitted_person_and_other_noise_the_recording_is_fol
 
 
 def _run(log: Log, partner, from_s: float, seed: int = 5, pipeline: str = "ct-admittance"):
-    return run_hand_over(log, make_pipeline(pipeline), ct.SCENARIO.hand_over, from_s, rate_hz=ct.CONTROL_HZ,
+    setup = ct.SCENARIO.hand_over_setup()
+    return run_hand_over(log, make_pipeline(pipeline), setup, from_s, rate_hz=ct.CONTROL_HZ,
                          seed=seed, max_s=ct.MAX_S, partner=partner)  # fmt: skip
 
 
