@@ -56,10 +56,8 @@ from replay.partner_fit import Estimate, FitError, mean_estimate
 
 from .human import (
     B_HAT_NS_M,
-    CORRECT_M,
     EXPOSURES_PER_TRIAL,
     M_HAT_KG,
-    TAU_MIN_S,
     ComanipHuman,
     HumanParams,
     adaptation_state,
@@ -283,50 +281,15 @@ class Replayed(ComanipHuman):
         self._movement(gx, gy, sx + svx * d, sy + svy * d)
         self.corrected, self.correct_at = False, None
 
-    def _plan(self, t_ns: int, x: float, y: float, vx: float, vy: float, dt: float) -> tuple[float, float]:
-        # ComanipHuman._plan, its force kept term by term (the same arithmetic otherwise)
-        p = self.params
-        sx, sy, svx, svy = self.seen_state
-        d = p.delay_s
-        ex_x = sx + svx * d + 0.5 * self.ax * d * d
-        ex_y = sy + svy * d + 0.5 * self.ay * d * d
-        ev_x, ev_y = svx + self.ax * d, svy + self.ay * d
-        moving = self.t_left > 0.0
-        if not moving and not self.corrected:
-            tx, ty = self.xy[self.target]
-            if self.correct_at is None and math.hypot(ex_x - tx, ex_y - ty) > CORRECT_M:
-                self.correct_at = t_ns + int(round(d * 1e9))
-            elif self.correct_at is None:
-                self.corrected = True
-            if self.correct_at is not None and t_ns >= self.correct_at:
-                self._movement(tx, ty, ex_x, ex_y)
-                self.corrected, self.correct_at, moving = True, None, True
-        gx, gy = self.gx, self.gy
-        a_x, a_y = self.ax, self.ay
-        tau = max(TAU_MIN_S, min(self.t_left, math.hypot(gx - ex_x, gy - ex_y) / p.speed_m_s))
-        self.ax += (-60.0 * (ex_x - gx) / tau**3 - 36.0 * ev_x / tau**2 - 9.0 * self.ax / tau) * dt
-        self.ay += (-60.0 * (ex_y - gy) / tau**3 - 36.0 * ev_y / tau**2 - 9.0 * self.ay / tau) * dt
-        c = self.compensation
-        bx = M_HAT_KG * self.ax + B_HAT_NS_M * ev_x - c * self.px
-        by = M_HAT_KG * self.ay + B_HAT_NS_M * ev_y - c * self.py
-        fx, fy = bx, by
-        if moving:  # (the model's arithmetic, in its order: the same bits)
-            k = p.stiffness * p.move_fraction
-            fx += k * (ex_x - x) + p.damping * (ev_x - vx)
-            fy += k * (ex_y - y) + p.damping * (ev_y - vy)
-            self.terms = [bx, by, 0.0, 0.0, ex_x - x, ex_y - y, ev_x - vx, ev_y - vy, 0.0, 0.0, 1.0]
-        else:
-            fx += p.stiffness * (gx - x) - p.damping * vx
-            fy += p.stiffness * (gy - y) - p.damping * vy
-            self.terms = [bx, by, gx - x, gy - y, 0.0, 0.0, -vx, -vy, gx, gy, 0.0]
-        self.plan_row = [a_x, a_y, self.ax, self.ay, float(moving), gx, gy, c * self.px, c * self.py, 1.0]
-        f = math.hypot(fx, fy)
-        rate = self.comfort / f if moving and f > self.comfort else 1.0
-        if f > p.force_max_n:
-            fx, fy = fx * p.force_max_n / f, fy * p.force_max_n / f
+    def _keep(self, moving: bool, *parts: tuple[float, float]) -> None:
+        """The planned force's terms (``ComanipHuman._keep``): its regressors, and the plan's row."""
+        (bx, by), (ex, ey), (evx, evy), (gx, gy), (x, y), (vx, vy), (a_x, a_y) = parts
         if moving:
-            self.t_left -= rate * dt
-        return fx, fy
+            self.terms = [bx, by, 0.0, 0.0, ex, ey, evx, evy, 0.0, 0.0, 1.0]
+        else:
+            self.terms = [bx, by, gx - x, gy - y, 0.0, 0.0, -vx, -vy, gx, gy, 0.0]
+        c = self.compensation
+        self.plan_row = [a_x, a_y, self.ax, self.ay, float(moving), gx, gy, c * self.px, c * self.py, 1.0]
 
 
 def replay(

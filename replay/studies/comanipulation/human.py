@@ -337,6 +337,12 @@ class ComanipHuman:
             self.fx + n[0], self.fy + n[1], p.lift_n + n[2], n[3], self.target, self.ox, self.oy
         )
 
+    def _keep(self, moving: bool, *parts: tuple[float, float]) -> None:
+        """What a partner fit keeps of each planned force (``replay.studies.comanipulation.fit``):
+        nothing here. ``parts``: the feed-forward force (N), the position and velocity errors of the
+        forward model (m, m/s), the aim (m), the box's position and velocity (m, m/s), and the
+        planned acceleration before this tick's update (m/s²), each (x, y)."""
+
     def _plan(self, t_ns: int, x: float, y: float, vx: float, vy: float, dt: float) -> tuple[float, float]:
         """The force the arm is asked for: re-planned minimum jerk, impedance, compensation."""
         p = self.params
@@ -362,11 +368,13 @@ class ComanipHuman:
         tau = max(TAU_MIN_S, min(self.t_left, math.hypot(gx - ex_x, gy - ex_y) / p.speed_m_s))
         jx = -60.0 * (ex_x - gx) / tau**3 - 36.0 * ev_x / tau**2 - 9.0 * self.ax / tau
         jy = -60.0 * (ex_y - gy) / tau**3 - 36.0 * ev_y / tau**2 - 9.0 * self.ay / tau
+        a_x, a_y = self.ax, self.ay
         self.ax += jx * dt
         self.ay += jy * dt
         c = self.compensation
-        fx = M_HAT_KG * self.ax + B_HAT_NS_M * ev_x - c * self.px
-        fy = M_HAT_KG * self.ay + B_HAT_NS_M * ev_y - c * self.py
+        bx = M_HAT_KG * self.ax + B_HAT_NS_M * ev_x - c * self.px
+        by = M_HAT_KG * self.ay + B_HAT_NS_M * ev_y - c * self.py
+        fx, fy = bx, by
         if moving:
             k = p.stiffness * p.move_fraction
             fx += k * (ex_x - x) + p.damping * (ev_x - vx)
@@ -374,6 +382,16 @@ class ComanipHuman:
         else:
             fx += p.stiffness * (gx - x) - p.damping * vx
             fy += p.stiffness * (gy - y) - p.damping * vy
+        self._keep(
+            moving,
+            (bx, by),
+            (ex_x - x, ex_y - y),
+            (ev_x - vx, ev_y - vy),
+            (gx, gy),
+            (x, y),
+            (vx, vy),
+            (a_x, a_y),
+        )
         f = math.hypot(fx, fy)
         rate = 1.0
         if moving and f > self.comfort:  # effort against time: the plan slows down
