@@ -303,6 +303,21 @@ def run_closed_loop(
     ]
     world_events = list(getattr(world, "events", lambda s: [])(state))
     world_log = Log.from_streams(world_streams, world_events, metadata={**meta, "mode": "closed"})
+    return closed_run(pipeline, seed, rate_hz, goals, meta, Log.from_streams(streams, events), world_log)
+
+
+def closed_run(
+    pipeline: Pipeline,
+    seed: int,
+    rate_hz: float,
+    goals: Sequence[str],
+    meta: Mapping[str, Any],
+    outputs: Log,
+    world_log: Log,
+    extra: Mapping[str, Any] | None = None,
+) -> Run:
+    """A closed loop's ``Run``: its configuration, and its outputs with the run's metadata (the log
+    it re-simulates, the pipeline, seed, rate, goals, ``mode`` "closed", and ``extra``)."""
     config = RunConfig(pipeline.name, seed, rate_hz, "closed", dict(pipeline.params))
     out_meta = {
         "log_id": meta.get("log_id", ""),
@@ -311,5 +326,6 @@ def run_closed_loop(
         "rate_hz": rate_hz,
         "goals": list(goals),
         "mode": "closed",
+        **(extra or {}),
     }
-    return Run(config, Log.from_streams(streams, events, metadata=out_meta), world_log)
+    return Run(config, outputs.replace(metadata=out_meta), world_log)

@@ -32,13 +32,14 @@ from .engine import (
     World,
     _context,
     _Recorder,
+    closed_run,
     closed_steps,
     observe_block,
     tick_ns,
 )
 from .log import Event, Log, Stream
 from .pipelines.base import Observation, Pipeline
-from .run import Run, RunConfig
+from .run import Run
 
 HAND_OVER_EVENT = "hand_over"
 
@@ -184,17 +185,8 @@ def run_hand_over(
         log.segments,
         metadata={**meta, "mode": "closed", **mark},
     )
-    config = RunConfig(pipeline.name, seed, rate_hz, "closed", dict(pipeline.params))
-    out_meta = {
-        "log_id": meta.get("log_id", ""),
-        "pipeline": pipeline.name,
-        "seed": seed,
-        "rate_hz": rate_hz,
-        "goals": list(goals),
-        "mode": "closed",
-        **mark,
-    }
-    return Run(config, Log.from_streams(streams, [*events, marker], metadata=out_meta), world_log)
+    outputs = Log.from_streams(streams, [*events, marker])
+    return closed_run(pipeline, seed, rate_hz, goals, meta, outputs, world_log, mark)
 
 
 __all__ = ["HAND_OVER_EVENT", "HandOver", "HandOverSetup", "hand_over_tick", "run_hand_over"]

@@ -11,21 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..pipelines.base import Command, Context, Intent, Observation, Pipeline
+from ..pipelines.baselines import Still
 
 FORCE = "human/wrench"
-
-
-class _Still:
-    """The same (empty) belief and (zero) command at every tick."""
-
-    def reset(self, ctx: Context) -> None:
-        self.intent, self.command_ = Intent(), Command()
-
-    def update(self, t_ns: int, obs: Observation) -> Intent:
-        return self.intent
-
-    def command(self, t_ns: int, obs: Observation, intent: Intent) -> Command:
-        return self.command_
 
 
 class _NoBelief:
@@ -58,7 +46,7 @@ class _Proportional:
 
 
 def null_pipeline() -> Pipeline:
-    still = _Still()
+    still = Still()  # the pipeline `still` reading the force stream
     return Pipeline("bench-null", still, still, (FORCE,))
 
 

@@ -274,8 +274,8 @@ def complementary_goal(
 __all__: Sequence[str] = ["nearest_goal", "complementary_goal", "goal_belief", "robot_target", "p_twist"]
 
 
-class _Still:
-    """No belief, and a zero command at every tick."""
+class Still:
+    """No belief, and a zero command at every tick: both halves of a pipeline that does nothing."""
 
     def reset(self, ctx: Context) -> None:
         self.intent, self.cmd = Intent(), Command()
@@ -291,5 +291,5 @@ class _Still:
     "still", (HAND,), "the robot holds still (zero twist, no belief): a recording's robot where it had none"
 )
 def still() -> Pipeline:
-    part = _Still()
+    part = Still()
     return Pipeline("still", part, part, (HAND,))
