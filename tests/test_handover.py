@@ -212,3 +212,31 @@ def test_a_study_file_hands_over_its_logs_and_a_hand_over_needs_the_closed_loop(
     res = runner.invoke(app, ["compare", "--study", str(study), "--out", str(tmp_path / "x")])
     assert res.exit_code != 0
     assert f'{study}: hand_over: continues logs in closed loop: it needs loop = "closed"' in res.output
+
+
+def _without_targets(log):
+    return log.replace(events=tuple(e for e in log.events if e.kind != "target"))
+
+
+def test_without_target_events_the_target_is_inferred_from_the_hand(logs, tmp_path):
+    from replay.studies.reaching.fit import fit
+
+    trials = [(str(p), open_log(p)) for p in sorted(logs.glob("reaching-p01-*.mcap"))]
+    labelled, _ = fit(trials)
+    inferred, quality = fit([(p, _without_targets(log)) for p, log in trials])
+    assert quality["targets_inferred"] == len(trials)
+    plain = [log for _, log in trials if not any(e.kind == "change_of_mind" for e in log.events)]
+    assert plain  # the reaches fitted: to the object the hand ends at, the event's own object
+    assert abs(inferred["duration_s"].value - labelled["duration_s"].value) < 1e-6
+    # a hand-over mid-reach continues toward the object the hand is heading for
+    recorded = open_log(_plain_reach(logs))
+    scen = get_scenario("reaching")
+    for log in (recorded, _without_targets(recorded)):
+        run = run_hand_over(log, make_pipeline("still"), scen.hand_over_setup(), 1.0, 100.0, 0)
+        taken = [e.data["object"] for e in run.world.events if e.kind == "taken"]
+        assert taken == [next(e.data["object"] for e in recorded.events if e.kind == "target")]
+    # at rest with no event to say what comes, the person chooses, as at a closed loop's start
+    run = run_hand_over(
+        _without_targets(recorded), make_pipeline("still"), scen.hand_over_setup(), 0.0, 100.0, 0
+    )
+    assert [e.data["by"] for e in run.world.events if e.kind == "taken"] == ["human"]

@@ -2,7 +2,9 @@
 
 Per trial, the hand's path (``hand/pose``, m, world frame) is fitted by least squares with the
 scenario's own reach model (``replay.motion.reach_path``: a bowed minimum-jerk reach from the rest
-position to the target the ``target`` event names): the start time, the duration and the bow.
+position to the target the ``target`` event names, or, in a log without one, the object the hand
+ends nearest to; quality ``targets_inferred`` counts those): the start time, the duration and the
+bow. A change of mind is known only from its ``change_of_mind`` event.
 The rest position is the median of the hand's first 0.2 s (the person starts after 0.3 s); the
 sensor noise is the per-axis RMS of the fit's residuals. Trials with a ``change_of_mind`` event
 count toward the probability of changing one's mind and are left out of the other fits (a second,
@@ -52,22 +54,28 @@ def _objects(log: Log, path: str) -> dict[str, np.ndarray]:
     return objects
 
 
-def _trial(path: str, log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """The hand's times (s from the log's start) and positions, the target, and whether the person
-    changed their mind."""
+def inferred_target(objects: dict[str, np.ndarray], pos: np.ndarray) -> str:
+    """The object a hand path (N, 3; m) ends nearest to: the target where no event names it."""
+    return min(sorted(objects), key=lambda k: float(np.linalg.norm(pos[-1] - objects[k])))
+
+
+def _trial(path: str, log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]:
+    """The hand's times (s from the log's start) and positions, the target, whether the person
+    changed their mind, and whether the target was inferred (no ``target`` event: the object the
+    hand ends nearest to)."""
     hand = log.streams.get("hand/pose")
     if hand is None or len(hand) < 10:
         raise FitError(path, "no hand/pose stream (the reaching fit needs the hand's path)")
-    target = next((e for e in log.events if e.kind == "target"), None)
-    if target is None or "object" not in target.data:
-        raise FitError(path, "no target event naming the object reached for (the fit needs the target)")
     objects = _objects(log, path)
-    goal = objects.get(str(target.data["object"]))
+    pos = np.asarray(hand.values[:, :3], dtype=float)
+    target = next((e for e in log.events if e.kind == "target" and "object" in e.data), None)
+    name = str(target.data["object"]) if target is not None else inferred_target(objects, pos)
+    goal = objects.get(name)
     if goal is None:
-        raise FitError(path, f"the target event names object {target.data['object']!r}, not in the log")
+        raise FitError(path, f"the target event names object {name!r}, not in the log")
     t = (hand.t_ns - hand.t_ns[0]) / 1e9
     changed = any(e.kind == "change_of_mind" for e in log.events)
-    return t, np.asarray(hand.values[:, :3], dtype=float), goal, changed
+    return t, pos, goal, changed, target is None
 
 
 def _fit_reach(t: np.ndarray, pos: np.ndarray, goal: np.ndarray) -> _Reach:
@@ -93,17 +101,19 @@ def fit(trials: list[tuple[str, Log]]) -> tuple[dict[str, Estimate], dict[str, f
     """One participant's reaching style from their trials (``Scenario.fit_partner``)."""
     parsed = [_trial(path, log) for path, log in trials]
     params: dict[str, Estimate] = {
-        "p_change": proportion_estimate(sum(changed for *_, changed in parsed), len(parsed)),
+        "p_change": proportion_estimate(sum(p[3] for p in parsed), len(parsed)),
     }
-    reaches = [_fit_reach(t, pos, goal) for t, pos, goal, changed in parsed if not changed]
+    reaches = [_fit_reach(t, pos, goal) for t, pos, goal, changed, _ in parsed if not changed]
+    inferred = float(sum(p[4] for p in parsed))
     if not reaches:
-        return params, {}
+        return params, {"targets_inferred": inferred}
     params["duration_s"] = mean_estimate([r.duration for r in reaches])
     params["curvature"] = mean_estimate([r.bow for r in reaches])
     params["noise_m"] = mean_estimate([_rms(r.residuals) for r in reaches])
     quality = {
         "residual_rms_m": _rms(np.concatenate([r.residuals for r in reaches])),
         "trials_fitted": float(len(reaches)),
+        "targets_inferred": inferred,
     }
     if len(reaches) > 1:  # each trial predicted from the others
         dur_err, path_err = [], []

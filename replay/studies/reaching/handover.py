@@ -3,8 +3,10 @@
 The world at the tick comes from the log: the hand's and the end effector's last positions (m,
 world frame; the robot at its home where the log has no ``robot/ee_pose``), and the objects not yet
 ``taken``. The person continues toward the object the recording's events name: the last
-``change_of_mind`` at or before the tick, else the ``target`` event (the recorded choice, which a
-label or event gives; the fit cannot infer it better). Their style is the fitted one (``duration_s``,
+``change_of_mind`` at or before the tick, else the ``target`` event (the recorded choice). A log
+without such events is inferred from the hand's way so far (the object best in line with it from
+the rest position); a hand still at rest then leaves the choice to the person model, drawn from the
+run's seed. Their style is the fitted one (``duration_s``,
 ``curvature``, ``noise_m``, ``p_change`` from ``replay fit-partner``), or, without a partner file, the
 simulated participant the log's metadata names.
 
@@ -71,6 +73,20 @@ def _onset(hand: np.ndarray, rest: np.ndarray, goal: np.ndarray, t_s: float, dur
     return t_s - 0.5 * (lo + hi) * duration
 
 
+def _heading(objects: dict, rest: np.ndarray, hand: np.ndarray, moved: bool) -> str | None:
+    """Where no event names the target: the object best in line with the hand's way from its rest
+    position (cosine of the angle), once it has moved; None while it rests."""
+    if not moved:
+        return None
+    way = hand - rest
+
+    def cosine(k: str) -> float:
+        d = np.array(objects[k]) - rest
+        return float(np.dot(way, d) / max(np.linalg.norm(way) * np.linalg.norm(d), 1e-12))
+
+    return max(sorted(objects), key=cosine)
+
+
 def hand_over(log: Log, t_ns: int, partner: Mapping[str, float] | None, seed: int) -> HandOver:
     """The world's state and the person of ``log`` at tick ``t_ns`` (``Scenario.hand_over``)."""
     task = scenario_from_log(log)
@@ -89,21 +105,23 @@ def hand_over(log: Log, t_ns: int, partner: Mapping[str, float] | None, seed: in
     choices = [e for e in log.events if e.kind in ("target", "change_of_mind") and "object" in e.data]
     changed = [e for e in choices if e.kind == "change_of_mind" and e.t_ns <= t_ns]
     chosen = changed[-1] if changed else next((e for e in choices if e.kind == "target"), None)
-    if chosen is None or str(chosen.data["object"]) not in objects:
-        raise ValueError("no target event naming one of the log's objects: the person's choice is unknown")
-    target = str(chosen.data["object"])
-    goal = np.array(objects[target])
+    if chosen is not None and str(chosen.data["object"]) not in objects:
+        raise ValueError(f"the target event names object {chosen.data['object']!r}, not in the log")
     hand_log = log.streams.get("hand/pose")
     first = int(hand_log.t_ns[0]) if hand_log is not None and len(hand_log) else t_ns
     early = hand_log.values[hand_log.t_ns < first + int(REST_S * 1e9), :3] if hand_log is not None else []
     rest = np.median(early, axis=0) if len(early) else np.array(HAND_REST)
     t_s = t_ns / 1e9
-    if changed:  # a second movement was superposed: re-plan from where the hand is
+    moved = bool(np.linalg.norm(hand - rest) > MOVED_M)
+    target = str(chosen.data["object"]) if chosen is not None else _heading(objects, rest, hand, moved)
+    if target is None:  # at rest, and no event says what they will reach for: the person chooses
+        resume = (None, tuple(hand), t_s + 0.3)  # and starts as the closed loop's person does
+    elif changed:  # a second movement was superposed: re-plan from where the hand is
         resume = (target, tuple(hand), t_s)
-    elif np.linalg.norm(hand - rest) > MOVED_M:
-        resume = (target, tuple(rest), _onset(hand, rest, goal, t_s, style.duration_s))
+    elif moved:
+        resume = (target, tuple(rest), _onset(hand, rest, np.array(objects[target]), t_s, style.duration_s))
     else:
-        resume = (target, tuple(hand), max(t_s, chosen.t_ns / 1e9))
+        resume = (target, tuple(hand), max(t_s, chosen.t_ns / 1e9) if chosen is not None else t_s)
     knobs = partner_knobs(log.metadata.get("partner"))
     human = ReachingHuman(
         int(log.metadata.get("participant", 1) or 1),

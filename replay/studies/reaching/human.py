@@ -96,13 +96,15 @@ class ReachingHuman:
     #: a fitted style instead of the participant's drawn one (a hand-over's person)
     style_given: Style | None = None
     #: a hand-over's reach in progress: target, the position it started from (m), its start (s)
-    resume: tuple[str, tuple[float, float, float], float] | None = None
+    #: (target None: the person chooses, as in a closed loop's start)
+    resume: tuple[str | None, tuple[float, float, float], float] | None = None
 
     def reset(self, ctx: Context) -> None:
         self.style = self.style_given or participant_style(self.participant, self.seed, self.speed)
         self.rng = ctx.rng
         if self.resume is not None:
-            self.target, start, self.t_start = self.resume
+            target, start, self.t_start = self.resume
+            self.target = target or sorted(self.objects)[int(self.rng.integers(len(self.objects)))]
             self.start_pos = np.array(start, dtype=float)
         else:
             self.target = sorted(self.objects)[int(self.rng.integers(len(self.objects)))]
