@@ -182,7 +182,7 @@ def run_hand_over(
     world_log = Log.from_streams(
         _joined(log, sim, prefix, t_hand),
         [*recorded_events, marker, *world_events],
-        log.segments,
+        log.between(start, t_hand).segments,  # labels describe the recording: up to the tick
         metadata={**meta, "mode": "closed", **mark},
     )
     outputs = Log.from_streams(streams, [*events, marker])

@@ -240,3 +240,18 @@ def test_without_target_events_the_target_is_inferred_from_the_hand(logs, tmp_pa
         _without_targets(recorded), make_pipeline("still"), scen.hand_over_setup(), 0.0, 100.0, 0
     )
     assert [e.data["by"] for e in run.world.events if e.kind == "taken"] == ["human"]
+
+
+def test_the_recording_s_labels_end_at_the_hand_over(logs):
+    from replay.log import Segment
+
+    recorded = open_log(_plain_reach(logs))
+    start, end = recorded.start_ns, recorded.end_ns
+    labelled = recorded.replace(
+        segments=(Segment(start, end, "reach", "me"), Segment(end - 1, end, "late", "me"))
+    )
+    scen = get_scenario("reaching")
+    run = run_hand_over(labelled, make_pipeline("still"), scen.hand_over_setup(), 0.8, 100.0, 0)
+    assert [(s.label, s.start_ns, s.end_ns) for s in run.world.segments] == [
+        ("reach", start, start + 800_000_000)
+    ]
