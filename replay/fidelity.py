@@ -51,15 +51,15 @@ def _duration(log: Log) -> float:
     return ((log.end_ns or 0) - (log.start_ns or 0)) / 1e9
 
 
-def recorded_pipeline(path: str | Path, mapping: str | Path | None = None) -> str:
+def recorded_pipeline(path: str | Path, mapping: str | Path | None = None, scenario: str = "") -> str:
     """The controller that drove the robot of a log's scenario's synthesised trials
     (``Scenario.recorded_pipeline``); a ``ValueError`` where the scenario names none."""
     from .prepare import prepare_log
-    from .scenarios import scenarios
+    from .scenarios import get_scenario, scenarios
 
     meta = dict(prepare_log(path, mapping).log.metadata)
-    name = str(meta.get("scenario", ""))
-    scen = scenarios().get(name)
+    name = scenario or str(meta.get("scenario", ""))
+    scen = get_scenario(name) if scenario else scenarios().get(name)
     found = scen.recorded_pipeline_for(meta) if scen is not None else ""
     if not found:
         raise ValueError(
@@ -78,16 +78,18 @@ def replay_fidelity(
     seed: int = 0,
     metrics: Sequence[str] | None = None,
     mapping: str | Path | None = None,
+    scenario: str = "",
 ) -> dict[str, Any]:
     """One recording's fidelity row: its ids, the hand-over, the per-stream errors, the durations
     and the metrics recorded against re-simulated; ``pipeline`` (default: the scenario's
-    ``recorded_pipeline``) is the controller that drove the recorded robot."""
+    ``recorded_pipeline``) is the controller that drove the recorded robot; ``scenario`` (a name or
+    spec) the world that continues it where the log's metadata does not name a registered one."""
     from .batch import Job, replay_job
     from .metrics.table import evaluate
     from .run import Run
     from .scenarios import get_scenario
 
-    pipeline = pipeline or recorded_pipeline(path, mapping)
+    pipeline = pipeline or recorded_pipeline(path, mapping, scenario)
     closed = Job(
         str(path),
         pipeline,
@@ -95,13 +97,14 @@ def replay_fidelity(
         rate_hz or 0.0,
         mode="closed",
         mapping=str(mapping or ""),
+        scenario=scenario,
         from_s=from_s,
         partner=str(partner or ""),
     )
     resim = replay_job(closed)
     recorded = replay_job(Job(str(path), pipeline, seed, rate_hz or 0.0, mapping=str(mapping or "")))
     log = recorded.world
-    scen = get_scenario(str(log.metadata.get("scenario", "")))
+    scen = get_scenario(scenario or str(log.metadata.get("scenario", "")))
     start = log.start_ns or 0
     hand_ns = start + int(round(float(resim.outputs.metadata["hand_over_s"]) * 1e9))
     errors = {

@@ -129,8 +129,8 @@ def test_replay_fidelity_of_the_fitted_person_is_within_its_stated_tolerance(log
     plain = [r for r in result["logs"] if r["errors"]["hand/pose"]["rms"] < 0.015]
     assert len(plain) >= 4
     assert all(r["hand_over_s"] == 0.0 and r["partner"] == "partner.toml" for r in result["logs"])
-    again = tmp_path / "again.json"
-    _ok("fidelity", str(logs), "-p", "still", "--partner", str(partner), "--out", str(again))
+    again = tmp_path / "again.json"  # without -p: the scenario's recorded pipeline, `still`
+    _ok("fidelity", str(logs), "--partner", str(partner), "--out", str(again))
     assert again.read_bytes() == out.read_bytes()
 
 

@@ -40,4 +40,5 @@ scenario = Scenario(
     fit_partner=reaching_fit.fit,  # replay fit-partner: the person fitted to recorded trials
     hand_over=reaching_handover.hand_over,  # replay run --closed-loop --from S: the world rebuilt from a log
     fidelity={"hand/pose": 3},  # replay fidelity: the hand's path compared with the recording (m)
+    recorded_pipeline="still",  # the robot of its synthesised trials: none moved
 )

@@ -221,7 +221,15 @@ def fit_partner_command(
 @commands.command("fidelity")
 def fidelity_command(
     logs: Annotated[list[Path], typer.Argument(help="Recorded trials (files or directories of logs).")],
-    pipeline: PipelineOpt,
+    pipeline: Annotated[
+        str,
+        typer.Option(
+            "--pipeline",
+            "-p",
+            help="The controller that drove the recorded robot (a name or spec); default the one the "
+            "scenario names for its synthesised logs (`still` for reaching).",
+        ),
+    ] = "",
     partner: Annotated[
         Path | None,
         typer.Option(
@@ -232,6 +240,12 @@ def fidelity_command(
         float, typer.Option("--from", help="Hand over at S seconds (0: re-simulate it all).")
     ] = 0.0,
     seed: Annotated[int, typer.Option(help="Seed of the re-simulation.")] = 0,
+    scenario: Annotated[
+        str,
+        typer.Option(
+            help="The scenario (a name or spec) that re-simulates the logs; default the one they name."
+        ),
+    ] = "",
     out: Annotated[
         Path | None, typer.Option(help="A JSON file for every log's figures and the summary.")
     ] = None,
@@ -250,7 +264,7 @@ def fidelity_command(
         raise FileNotFoundError(f"{partner}: no such partner file (write one with `replay fit-partner`)")
     paths = [p for spec in logs for p in find_logs(spec)]
     rows = [
-        replay_fidelity(p, pipeline, partner, from_s, seed=seed)
+        replay_fidelity(p, pipeline, partner, from_s, seed=seed, scenario=scenario)
         for p in track(paths, description="re-simulating", console=err, transient=True)
     ]
     result = {"logs": rows, "summary": fidelity_summary(rows)}

@@ -256,6 +256,9 @@ def test_my_scenario_fits_its_person_and_hands_a_recording_over_to_the_closed_lo
     assert [(e.kind, e.t_ns - done.world.start_ns) for e in done.outputs.events if e.kind == "hand_over"] == [
         ("hand_over", 600_000_000)
     ]
+    fidelity = json.loads((out / "fidelity-wide.json").read_text())
+    assert fidelity["summary"]["reaching-wide"]["logs"] == 6  # re-simulated with `still`, as reaching's
+    assert fidelity["summary"]["reaching-wide"]["stream_rms"]["hand/pose (m)"] < 0.05
 
 
 def test_my_study_file_runs_the_whole_design(walkthrough):
