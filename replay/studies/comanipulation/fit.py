@@ -266,20 +266,14 @@ class Replayed(ComanipHuman):
         self.terms = [0.0] * N_TERMS
         self.plan_row = [0.0] * 10
 
-    def _adopt(self, target: int, t_ns: int, x: float, y: float) -> None:
-        self.target = target
-        if target < 0:
-            self.t_left = 0.0
-            return
-        self.ox, self.oy = x, y
-        gx, gy = self.xy[target]
-        for t_shown, k, ax, ay in self.aims:  # the last time this target was shown, by t_ns
+    def _aim(self, target: int, t_ns: int, tx: float, ty: float, dist: float) -> tuple[float, float]:
+        """The recording's aim: where the box came to rest the last time this target was shown by
+        ``t_ns`` (``Recording.aims``), else the target itself."""
+        gx, gy = tx, ty
+        for t_shown, k, ax, ay in self.aims:
             if t_shown <= t_ns and k == target and ax == ax:
                 gx, gy = ax, ay
-        sx, sy, svx, svy = self.seen_state
-        d = self.params.delay_s
-        self._movement(gx, gy, sx + svx * d, sy + svy * d)
-        self.corrected, self.correct_at = False, None
+        return gx, gy
 
     def _keep(self, moving: bool, *parts: tuple[float, float]) -> None:
         """The planned force's terms (``ComanipHuman._keep``): its regressors, and the plan's row."""

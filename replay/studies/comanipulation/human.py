@@ -421,9 +421,13 @@ class ComanipHuman:
         sx, sy, svx, svy = self.seen_state
         d = self.params.delay_s
         fx, fy = sx + svx * d, sy + svy * d  # where the box is expected now
-        dist = math.hypot(tx - fx, ty - fy)
-        # the primary movement's endpoint error (Meyer et al. 1988), drawn per movement
+        gx, gy = self._aim(target, t_ns, tx, ty, math.hypot(tx - fx, ty - fy))
+        self._movement(gx, gy, fx, fy)
+        self.corrected, self.correct_at = False, None
+
+    def _aim(self, target: int, t_ns: int, tx: float, ty: float, dist: float) -> tuple[float, float]:
+        """Where a movement to the target at (tx, ty), ``dist`` m away, aims (m): the target missed by
+        the primary movement's endpoint error (Meyer et al. 1988), drawn per movement."""
         e = self.params.aim_error * dist
         ux, uy = self.rng.standard_normal(2).tolist()
-        self._movement(tx + e * ux, ty + e * uy, fx, fy)
-        self.corrected, self.correct_at = False, None
+        return tx + e * ux, ty + e * uy
