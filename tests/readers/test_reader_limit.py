@@ -28,6 +28,7 @@ from replay.readers.assemble import Assembler, _median
 from replay.readers.columnar import StringColumn, decode_columns
 from replay.readers.writers import write_mcap
 from replay.testing.synthetic import comanipulation_like
+from tests.readers.test_columnar import header
 from tests.readers.test_salvage import mcap_chunks
 
 CHUNK = 1 << 16  # bytes per chunk: a 4 s log has about twenty
@@ -252,32 +253,24 @@ def test_windows_are_sized_by_their_chunks_message_indexes(small_chunks):
 # -- the fixed-layout decoder against the general walk ------------------------------------------------
 
 
-def _header(ts, stamp, frame):
-    T = ts.types
-    time = T["builtin_interfaces/msg/Time"](*stamp)
-    if ts is ROS1:
-        return T["std_msgs/msg/Header"](seq=0, stamp=time, frame_id=frame)
-    return T["std_msgs/msg/Header"](stamp=time, frame_id=frame)
-
-
 def _wrench(ts, i):
     T = ts.types
     v = T["geometry_msgs/msg/Vector3"]
     wrench = T["geometry_msgs/msg/Wrench"](v(i, -i, 0.5), v(1, 2, i))
-    return T["geometry_msgs/msg/WrenchStamped"](_header(ts, (i, 7), "world"), wrench)
+    return T["geometry_msgs/msg/WrenchStamped"](header(ts, (i, 7), "world"), wrench)
 
 
 def _joint_state(ts, names, stamp=(1, 2)):
     k = len(names)
     pos = np.arange(k, dtype=np.float64) + stamp[1]
     return ts.types["sensor_msgs/msg/JointState"](
-        _header(ts, stamp, "base"), list(names), pos, -pos, np.zeros(k)
+        header(ts, stamp, "base"), list(names), pos, -pos, np.zeros(k)
     )
 
 
 def _imu(ts, i):
     T = ts.types
-    header = _header(ts, (3, i), "imu")
+    header = header(ts, (3, i), "imu")
     v = T["geometry_msgs/msg/Vector3"]
     cov = np.linspace(0, 1, 9) * i
     return T["sensor_msgs/msg/Imu"](
