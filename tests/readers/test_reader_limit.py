@@ -18,7 +18,6 @@ import pytest
 from mcap import writer as mcap_writer
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, IndexType
-from rosbags.typesys import Stores, get_typestore
 
 import replay.readers.columnar as columnar
 import replay.readers.mcap as mcap_reader
@@ -28,12 +27,10 @@ from replay.readers.assemble import Assembler, _median
 from replay.readers.columnar import StringColumn, decode_columns
 from replay.readers.writers import write_mcap
 from replay.testing.synthetic import comanipulation_like
-from tests.readers.test_columnar import header
+from tests.readers.test_columnar import ROS1, ROS2, header  # one typestore each, as header() expects
 from tests.readers.test_salvage import mcap_chunks
 
 CHUNK = 1 << 16  # bytes per chunk: a 4 s log has about twenty
-ROS2 = get_typestore(Stores.ROS2_HUMBLE)
-ROS1 = get_typestore(Stores.ROS1_NOETIC)
 
 
 def _write(path, log, **writer_options):
@@ -270,11 +267,11 @@ def _joint_state(ts, names, stamp=(1, 2)):
 
 def _imu(ts, i):
     T = ts.types
-    header = header(ts, (3, i), "imu")
+    stamped = header(ts, (3, i), "imu")
     v = T["geometry_msgs/msg/Vector3"]
     cov = np.linspace(0, 1, 9) * i
     return T["sensor_msgs/msg/Imu"](
-        header, T["geometry_msgs/msg/Quaternion"](0, 0, i, 1), cov, v(i, 2, 3), cov, v(-i, 0, 1), cov
+        stamped, T["geometry_msgs/msg/Quaternion"](0, 0, i, 1), cov, v(i, 2, 3), cov, v(-i, 0, 1), cov
     )
 
 
