@@ -277,24 +277,25 @@ class Assembler:
         try:
             if conn.encoding == "json":
                 return flatten_messages([json.loads(batch.payload(i)) for i in range(len(batch))])
-            if conn.msgtype not in m.TF_TYPES:
-                key = (conn.msgtype, rule.field if rule else "")
-                if key not in self._wants:  # one filter per type: the layouts are remembered by it
-                    self._wants[key] = m.wanted_paths(*key)
-                try:
-                    return decode_columns(
-                        self.raw.typestore,
-                        conn.msgtype,
-                        conn.encoding,
-                        batch.buf,
-                        batch.starts,
-                        batch.sizes,
-                        self._wants[key],
-                        rows=batch.rows,
-                        plans=self._plans,
-                    )
-                except Ragged:
-                    pass
+            # a tf batch whose messages all hold the same number of transforms has one layout
+            # too (the usual case: one transform each); only a ragged one takes the generic path
+            key = (conn.msgtype, rule.field if rule else "")
+            if key not in self._wants:  # one filter per type: the layouts are remembered by it
+                self._wants[key] = m.wanted_paths(*key)
+            try:
+                return decode_columns(
+                    self.raw.typestore,
+                    conn.msgtype,
+                    conn.encoding,
+                    batch.buf,
+                    batch.starts,
+                    batch.sizes,
+                    self._wants[key],
+                    rows=batch.rows,
+                    plans=self._plans,
+                )
+            except Ragged:
+                pass
             deser = (
                 self.raw.typestore.deserialize_cdr
                 if conn.encoding == "cdr"
@@ -433,10 +434,10 @@ class Assembler:
             i += 1
 
     def _add_events(self, conn, batch, cols) -> None:
-        strings = {k: v for k, v in cols.items() if isinstance(v, StringColumn)}
-        for i in range(len(batch)):
-            data = {k: v.item(i) for k, v in strings.items() if not k.startswith("header.")}
-            self.events.append(Event(int(batch.log_time[i]), conn.topic, data))
+        texts = [k for k, v in cols.items() if isinstance(v, StringColumn) and not k.startswith("header.")]
+        strings = {k: cols[k].tolist() for k in texts}
+        for i, t_ns in enumerate(batch.log_time.tolist()):
+            self.events.append(Event(t_ns, conn.topic, {k: v[i] for k, v in strings.items()}))
 
     def _add_meta(self, conn, batch) -> None:
         cols = self._decode(conn, batch, None)

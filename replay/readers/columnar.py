@@ -83,7 +83,10 @@ class StringColumn:
         return self.buf[s : s + int(self.lengths[i])].tobytes().decode("utf-8", errors="replace")
 
     def tolist(self) -> list[str]:
-        return [self.item(i) for i in range(len(self))]
+        # one memoryview and plain ints: a tenth of the cost of item() per string
+        mv = memoryview(np.ascontiguousarray(self.buf))
+        ends = (self.starts + self.lengths).tolist()
+        return [str(mv[s:e], "utf-8", "replace") for s, e in zip(self.starts.tolist(), ends, strict=True)]
 
     def is_constant(self) -> bool:
         """True when every string equals the first (checked in bulk)."""

@@ -32,7 +32,7 @@ import numpy as np
 
 from .columnar import constant_rows, gather
 from .errors import Damaged, LogReadError
-from .raw import Connection, RawBatch, RawLog
+from .raw import Connection, RawBatch, RawLog, holdable
 from .typestores import TypeCollector, ros2_name
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -871,7 +871,8 @@ def read_mcap(path: str | Path, salvage: bool = False, time_range: tuple[int, in
     raw = RawLog(str(p), "mcap", mf.connections, mf.types.store, iter(()), mf.warnings, {}, mf.counts)
     # what the batches will bring, to size the streams' arrays: every message (the statistics), or
     # those of the chunks a time range keeps (their message indexes)
-    raw.expected_counts = dict(mf.counts) if time_range is None else mf.counts_in_range()
+    counts = dict(mf.counts) if time_range is None else mf.counts_in_range()
+    raw.expected_counts = holdable(counts, mf.size)
 
     def run() -> Iterator[RawBatch]:
         known: set[str] = set()

@@ -84,5 +84,18 @@ class RawLog:
     indexed_counts: dict[int, int] = field(default_factory=dict)
     #: messages per connection that ``batches`` will yield, where the container knows it beforehand
     #: (a whole MCAP file's statistics): the assembler sizes each stream's arrays by it. A count
-    #: that turns out too small or too large costs memory or a copy, never a wrong result.
+    #: that turns out too small or too large costs memory or a copy, never a wrong result. Set it
+    #: through ``holdable`` so that a damaged count allocates nothing the file cannot hold.
     expected_counts: dict[int, int] = field(default_factory=dict)
+
+
+def holdable(counts: dict[int, int], data_bytes: int) -> dict[int, int]:
+    """``counts`` (messages per connection, as a container states them) where the file's
+    ``data_bytes`` could hold them, else none.
+
+    Every message takes at least a byte of the file, even compressed (an MCAP message record
+    is 31 bytes before compression; real recordings compress by 2 to 10). A larger sum is a
+    damaged count: sizing the arrays by it would allocate what the file does not hold (a count
+    of 10^11 asks for a TiB). Without counts the streams are gathered in pieces, which is as
+    right and takes a copy more."""
+    return dict(counts) if sum(counts.values()) <= data_bytes else {}

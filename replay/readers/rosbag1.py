@@ -28,13 +28,12 @@ from typing import BinaryIO
 
 import lz4.frame
 import numpy as np
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from rosbags.typesys.base import TypesysError
 from rosbags.typesys.store import Typestore
 
 from .columnar import gather
 from .errors import Damaged, LogReadError
 from .raw import Connection, RawBatch, RawLog
+from .typestores import add_over, base_store
 
 MAGIC = b"#ROSBAG V2.0\n"
 
@@ -226,7 +225,7 @@ class _Bag:
             path=str(path),
             format="ros1",
             connections={},
-            typestore=get_typestore(Stores.ROS1_NOETIC),
+            typestore=base_store(ros1=True),
             batches=iter(()),
         )
         self.defs_seen: set[tuple[str, str]] = set()
@@ -392,24 +391,17 @@ class _Bag:
                 self.log.warnings.append(f"{who}: the bag gives no definition of {msgtype}")
             return
         try:
-            types = get_types_from_msg(msgdef, msgtype)
-        except Exception as e:  # rosbags' parser raises several kinds on bad text
+            clashes = add_over(store, msgtype, msgdef)
+        except MemoryError:
+            raise
+        except Exception as e:  # rosbags' parser and compiler raise several kinds on bad text
             self.log.warnings.append(f"{who}: cannot parse the definition of {msgtype}: {_one_line(e)}")
             return
-        try:
-            store.register(types)
-            return
-        except TypesysError:
-            pass
-        # register() refuses the whole set on one clash: add the others one by one
-        for name, typ in types.items():
-            try:
-                store.register({name: typ})
-            except TypesysError:
-                self.log.warnings.append(
-                    f"{who}: the bag's definition of {name} differs from rosbags' ROS1 Noetic one;"
-                    " decoding uses rosbags' definition"
-                )
+        for name in clashes:
+            self.log.warnings.append(
+                f"{who}: the bag's definition of {name} differs from rosbags' ROS1 Noetic one;"
+                " decoding uses rosbags' definition"
+            )
 
     # ---- the walk -------------------------------------------------------------------
 

@@ -20,12 +20,18 @@ import yaml
 
 from .errors import Damaged, LogReadError
 from .mcap import read_mcap
-from .raw import Connection, RawBatch, RawLog
+from .raw import Connection, RawBatch, RawLog, holdable
 from .typestores import TypeCollector
 
 SUPPORTED_VERSIONS = range(1, 10)
 SERIALISATIONS = {"cdr": "cdr"}
 _ROWS = 65536  # sqlite rows fetched at a time
+
+
+# libyaml's parser (PyYAML's C binding) reads a bag's metadata about 15 times faster than the
+# pure-Python one, which took 13 ms of a 17 ms open of a small bag; the same documents, the same
+# errors (MarkedYAMLError with a problem and a mark)
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def _yaml_problem(exc: yaml.YAMLError) -> str:
@@ -51,7 +57,7 @@ def _metadata(path: Path) -> dict[str, Any]:
             meta_path, f"byte {exc.start}", "not UTF-8 text (a damaged metadata file?)"
         ) from None
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_YAML_LOADER)
     except yaml.YAMLError as exc:
         raise LogReadError(meta_path, "", _yaml_problem(exc)) from None
     except (RecursionError, ValueError, TypeError, OverflowError) as exc:  # e.g. a huge or odd scalar
@@ -67,6 +73,13 @@ def _metadata(path: Path) -> dict[str, Any]:
             meta_path, "version", f"metadata version {_short(version)} is not supported (1 to 9 are)"
         )
     return info
+
+
+def _size(f: Path) -> int:
+    try:
+        return f.stat().st_size
+    except OSError:
+        return 0
 
 
 def _short(value: Any, limit: int = 60) -> str:
@@ -142,7 +155,8 @@ def read_rosbag2(path: str | Path, salvage: bool = False) -> RawLog:
             raise LogReadError(f, "", "a storage file listed in metadata.yaml is missing")
     types = TypeCollector(ros1=False)
     raw = RawLog(str(p), f"ros2-{storage}", connections, types.store, iter(()), warnings, {}, counts)
-    raw.expected_counts = dict(counts)  # the bag is read whole: metadata.yaml's counts size the arrays
+    # the bag is read whole: metadata.yaml's counts size the arrays, if its files can hold them
+    raw.expected_counts = holdable(counts, sum(_size(f) for f in files))
     by_topic = {c.topic: c.id for c in connections.values()}
     if isinstance(info.get("custom_data"), dict):
         raw.metadata["custom_data"] = dict(info["custom_data"])

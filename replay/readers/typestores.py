@@ -23,6 +23,40 @@ def _base(ros1: bool) -> Typestore:
     return get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
 
 
+def base_store(ros1: bool) -> Typestore:
+    """A new store holding rosbags' types for a ROS generation (Noetic or Humble).
+
+    The compiled types are shared with a per-process copy: ``get_typestore`` would look up
+    every one of several hundred classes again on each file (3 ms, more than a small bag)."""
+    base = _base(ros1)
+    store = get_typestore(Stores.EMPTY)
+    store.fielddefs.update(base.fielddefs)
+    store.types.update(base.types)
+    return store
+
+
+def add_over(store: Typestore, msgtype: str, text: str) -> list[str]:
+    """Add the types of a ``.msg`` definition (with its ``MSG:`` sections) that ``store`` lacks.
+
+    Parsed and compiled once per process. Returns the names of the types ``store`` already
+    holds with other fields (compared as rosbags' ``register`` does, names case-folded); those
+    keep the store's definition. Raises what rosbags' parser or compiler raises on bad text."""
+    name = ros2_name(msgtype)
+    types = _parse(text, name, "msg")
+    compiled = _compiled(("file", text, name, "msg"), tuple(sorted(types)))
+    clashes = []
+    for typename in types:
+        have = store.fielddefs.get(typename)
+        if have is not None and _folded(have) != _folded(compiled.fielddefs[typename]):
+            clashes.append(typename)
+    _insert(store, compiled)
+    return clashes
+
+
+def _folded(fielddef: tuple) -> list:
+    return [(f[0].lower(), f[1]) for f in fielddef[1]]
+
+
 def ros2_name(msgtype: str) -> str:
     """``pkg/Type`` (ROS1 style) -> ``pkg/msg/Type`` (rosbags' form); others unchanged."""
     parts = msgtype.split("/")
