@@ -28,14 +28,21 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/replay bench --out benchmarks/latest.json
 
-# a long fuzz campaign over every reader (replay.testing.fuzz): FUZZ_INPUTS mutated inputs per
-# reader, seeded; each input that crashes a reader is recorded, with its exception, under
-# tests/readers/fuzz_regressions/<reader>/, which tests/readers/test_fuzz.py replays
-FUZZ_INPUTS ?= 1000000
-FUZZ_SEED   ?= $(shell date +%s)
+# the long fuzz campaign over every reader (replay.testing.fuzz), in shards: FUZZ_INPUTS mutated
+# inputs per reader of seed FUZZ_SEED, FUZZ_JOBS processes at once; each run reads only the inputs
+# that no current shard in benchmarks/fuzz_shards/ covers (stopping after FUZZ_MINUTES, if set), so
+# runs add up; benchmarks/fuzz_campaign.json is their sum. Each input that crashes a reader is
+# recorded under tests/readers/fuzz_regressions/<reader>/, which tests/readers/test_fuzz.py replays
+FUZZ_INPUTS  ?= 1000000
+FUZZ_SEED    ?= 1
+FUZZ_JOBS    ?= $(shell nproc)
+FUZZ_TARGETS ?=
+FUZZ_MINUTES ?=
 fuzz: $(STAMP)
-	nice $(PY) -m replay.testing.fuzz --inputs $(FUZZ_INPUTS) --seed $(FUZZ_SEED) \
-		--out tests/readers/fuzz_regressions
+	nice $(PY) -m replay.testing.fuzz --shards benchmarks/fuzz_shards --fill \
+		--inputs $(FUZZ_INPUTS) --seed $(FUZZ_SEED) --jobs $(FUZZ_JOBS) \
+		$(if $(FUZZ_TARGETS),--targets $(FUZZ_TARGETS)) $(if $(FUZZ_MINUTES),--minutes $(FUZZ_MINUTES)) \
+		--out tests/readers/fuzz_regressions --json benchmarks/fuzz_campaign.json
 
 # ruff, and the layers of pyproject.toml's import-linter contracts (readers know nothing above the
 # log, generic code names no study, ...)

@@ -22,6 +22,10 @@ into the output folder (``--out``), one folder per target; ``tests/readers/test_
 replays those under ``tests/readers/fuzz_regressions/``.
 
     python -m replay.testing.fuzz --inputs 100000 --seed 1 --out tests/readers/fuzz_regressions
+
+``--jobs N`` reads with N processes at once. ``--shards DIR`` writes what a run read as a shard
+(``replay.testing.fuzz_shards``), ``--fill`` reads only the inputs no current shard covers, and
+``--summary`` adds the shards up: ``make fuzz`` runs the campaign of 10^6 inputs per reader so.
 """
 
 from __future__ import annotations
@@ -44,13 +48,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import fuzz_shards as fs
+from .fuzz_shards import OUTCOMES, merge_ranges
+
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "fixtures"
 REALDATA = ROOT.parent / "shared" / "realdata"
 DEADLINE_S = 10.0  # per input; a read of the largest seed takes well under a second
 HEADROOM = 2 << 30  # bytes of address space a read may take beyond the worker's and the file's
 
-OK, HANDLED, UNHANDLED = "ok", "handled", "unhandled"
+OK, HANDLED, UNHANDLED = OUTCOMES
 _RAW = re.compile(r"\\x[0-9a-fA-F]{2}|\ufffd|\bb'|\bb\"")
 
 
@@ -657,9 +664,32 @@ class Report:
     counts: dict[str, dict[str, int]] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
     unhandled: list[dict[str, Any]] = field(default_factory=list)
+    #: per target, the input indices read, as [start, end) ranges (a time budget may stop a part early)
+    ranges: dict[str, list[list[int]]] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
-        return {"counts": self.counts, "seconds": self.seconds, "unhandled": self.unhandled}
+        return {
+            "counts": self.counts,
+            "seconds": self.seconds,
+            "ranges": self.ranges,
+            "unhandled": self.unhandled,
+        }
+
+    def merge(self, other: Report) -> None:
+        """Add a part's counts, ranges and unhandled inputs (its seconds: the longest part's)."""
+        for name, counts in other.counts.items():
+            mine = self.counts.setdefault(name, {OK: 0, HANDLED: 0, UNHANDLED: 0})
+            for k, v in counts.items():
+                mine[k] += v
+        for name, secs in other.seconds.items():
+            self.seconds[name] = max(self.seconds.get(name, 0.0), secs)
+        for name, spans in other.ranges.items():
+            self.ranges[name] = merge_ranges(self.ranges.get(name, []) + spans)
+        self.unhandled += other.unhandled
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> Report:
+        return cls(doc["counts"], doc["seconds"], doc["unhandled"], doc.get("ranges", {}))
 
 
 def campaign(
@@ -672,57 +702,133 @@ def campaign(
     progress: Callable[[str], None] | None = None,
     time_budget_s: float | None = None,
     per_signature: int = 3,
+    jobs: int = 1,
 ) -> Report:
     """Read ``inputs`` mutated inputs per target (a dict: per target) and classify them.
 
     Unhandled inputs are recorded under ``out`` when it is given. ``time_budget_s`` stops
     each target early, sharing the budget evenly between the targets. Of the inputs that fail
-    the same way (target, exception type, where), ``per_signature`` are recorded."""
+    the same way (target, exception type, where), ``per_signature`` are recorded (per part).
+    ``jobs`` > 1 splits each target's inputs into that many contiguous parts, read at once by
+    as many processes (each with its own worker); the counts are the same as with one, since
+    input ``i`` is the same bytes whoever reads it."""
     work = Path(tempfile.mkdtemp(prefix="replay-fuzz-"))
     corpus = corpus or work / "corpus"
     all_targets = targets(corpus)
     chosen = [all_targets[n] for n in (names or all_targets)]
     per_target_s = time_budget_s / len(chosen) if time_budget_s else None
     rep = Report()
-    seen: dict[tuple[str, str, str], int] = {}
     try:
-        with Worker(corpus) as w:
-            for t in chosen:
-                n = inputs if isinstance(inputs, int) else inputs.get(t.name, 0)
-                counts = {OK: 0, HANDLED: 0, UNHANDLED: 0}
-                t0 = time.monotonic()
-                for i in range(start, start + n):
-                    if per_target_s and time.monotonic() - t0 > per_target_s:
-                        break
-                    into = work / "in" / str(i % 2)
-                    if into.exists():
-                        shutil.rmtree(into)
-                    into.mkdir(parents=True)
-                    path, s = make_input(t, seed, i, into)
-                    res = w.run(t.name, path)
-                    counts[res["outcome"]] += 1
-                    if res["outcome"] == UNHANDLED:
-                        prov = {"seed": seed, "index": i, "from": str(s.file)}
-                        entry = {
-                            "target": t.name,
-                            **prov,
-                            **{k: res.get(k, "") for k in ("why", "exception", "where")},
-                        }
-                        sig = (t.name, res.get("exception", res["why"]).split(":")[0], res.get("where", ""))
-                        seen[sig] = seen.get(sig, 0) + 1
-                        if out is not None and seen[sig] <= per_signature:
-                            entry["recorded"] = str(record(out, t, path, res, prov))
-                        rep.unhandled.append(entry)
-                        if progress and seen[sig] == 1:
-                            what = res.get("exception", "")[:200]
-                            progress(f"{t.name} #{i}: {res['why']}: {what} at {res.get('where', '')}")
-                rep.counts[t.name] = counts
-                rep.seconds[t.name] = round(time.monotonic() - t0, 2)
-                if progress:
-                    progress(f"{t.name}: {counts} in {rep.seconds[t.name]} s")
+        for t in chosen:
+            n = inputs if isinstance(inputs, int) else inputs.get(t.name, 0)
+            if jobs > 1 and n > 1:
+                args = (jobs, out, corpus, per_target_s, per_signature, progress)
+                part = _parallel(t, seed, start, n, *args)
+            else:
+                args = (out, corpus, work, per_target_s, per_signature, progress)
+                part = _one_target(t, seed, start, n, *args)
+            rep.merge(part)
+            if progress:
+                progress(f"{t.name}: {rep.counts[t.name]} in {rep.seconds[t.name]} s")
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return rep
+
+
+def _one_target(
+    t: Target,
+    seed: int,
+    start: int,
+    n: int,
+    out: Path | None,
+    corpus: Path,
+    work: Path,
+    budget_s: float | None,
+    per_signature: int,
+    progress: Callable[[str], None] | None,
+) -> Report:
+    """Inputs ``start`` to ``start + n`` of ``t``, read by one worker."""
+    rep = Report()
+    seen: dict[tuple[str, str, str], int] = {}
+    counts = {OK: 0, HANDLED: 0, UNHANDLED: 0}
+    t0 = time.monotonic()
+    end = start
+    with Worker(corpus) as w:
+        for i in range(start, start + n):
+            if budget_s and time.monotonic() - t0 > budget_s:
+                break
+            into = work / "in" / str(i % 2)
+            if into.exists():
+                shutil.rmtree(into)
+            into.mkdir(parents=True)
+            path, s = make_input(t, seed, i, into)
+            res = w.run(t.name, path)
+            counts[res["outcome"]] += 1
+            end = i + 1
+            if res["outcome"] == UNHANDLED:
+                prov = {"seed": seed, "index": i, "from": str(s.file)}
+                entry = {"target": t.name, **prov}
+                entry.update({k: res.get(k, "") for k in ("why", "exception", "where")})
+                sig = (t.name, res.get("exception", res["why"]).split(":")[0], res.get("where", ""))
+                seen[sig] = seen.get(sig, 0) + 1
+                if out is not None and seen[sig] <= per_signature:
+                    entry["recorded"] = str(record(out, t, path, res, prov))
+                rep.unhandled.append(entry)
+                if progress and seen[sig] == 1:
+                    what = res.get("exception", "")[:200]
+                    progress(f"{t.name} #{i}: {res['why']}: {what} at {res.get('where', '')}")
+    rep.counts[t.name] = counts
+    rep.seconds[t.name] = round(time.monotonic() - t0, 2)
+    rep.ranges[t.name] = merge_ranges([[start, end]])
+    return rep
+
+
+def _parallel(
+    t: Target,
+    seed: int,
+    start: int,
+    n: int,
+    jobs: int,
+    out: Path | None,
+    corpus: Path,
+    budget_s: float | None,
+    per_signature: int,
+    progress: Callable[[str], None] | None,
+) -> Report:
+    """``_one_target`` on ``jobs`` contiguous parts at once, each in a process of its own."""
+    ctx = mp.get_context("fork") if sys.platform.startswith("linux") else mp.get_context()
+    bounds = [start + n * k // jobs for k in range(jobs + 1)]
+    parts = []
+    for a, b in zip(bounds, bounds[1:], strict=False):
+        if b > a:
+            recv, send = ctx.Pipe(duplex=False)
+            args = (t.name, seed, a, b - a, out, corpus, budget_s, per_signature, progress is not None, send)
+            proc = ctx.Process(target=_part, args=args)  # not a daemon: it starts its own worker
+            proc.start()
+            send.close()
+            parts.append((proc, recv))
+    rep = Report()
+    for proc, recv in parts:
+        try:
+            doc = recv.recv()
+        except EOFError:
+            proc.join()
+            raise RuntimeError(f"a fuzz part of {t.name} died (exit code {proc.exitcode})") from None
+        proc.join()
+        rep.merge(Report.from_json(doc))
+    return rep
+
+
+def _part(name, seed, start, n, out, corpus, budget_s, per_signature, talk, conn) -> None:
+    work = Path(tempfile.mkdtemp(prefix="replay-fuzz-part-"))
+    try:
+        t = targets(corpus)[name]
+        say = (lambda s: print(s, flush=True)) if talk else None
+        rep = _one_target(t, seed, start, n, out, corpus, work, budget_s, per_signature, say)
+        conn.send(rep.to_json())
+    finally:
+        conn.close()
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def replay_input(target_name: str, path: Path, deadline: float = 60.0) -> dict[str, Any]:
@@ -744,8 +850,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--targets", default="", help="comma-separated (default: all): " + ", ".join(_NAMES))
     ap.add_argument("--minutes", type=float, default=None, help="stop after this long in all")
     ap.add_argument("--json", type=Path, default=None, help="write the counts here")
+    ap.add_argument("--jobs", type=int, default=1, help="processes reading at once (default 1)")
+    ap.add_argument(
+        "--shards",
+        type=Path,
+        default=None,
+        help="write one shard per target here (replay.testing.fuzz_shards); with --fill, read only "
+        "the inputs of [0, --inputs) that no current shard there covers",
+    )
+    ap.add_argument("--fill", action="store_true", help="with --shards: the inputs not yet covered")
+    ap.add_argument(
+        "--summary", action="store_true", help="with --shards: add up the current shards, read nothing"
+    )
     args = ap.parse_args(argv)
-    names = [n for n in args.targets.split(",") if n] or None
+    if (args.fill or args.summary) and args.shards is None:
+        ap.error("--fill and --summary need --shards DIR")
+    names = [n for n in args.targets.split(",") if n] or list(_NAMES)
+    unknown = [n for n in names if n not in _NAMES]
+    if unknown:
+        ap.error(f"unknown target {unknown[0]!r}; the targets are {', '.join(_NAMES)}")
+    command = " ".join(["python -m replay.testing.fuzz", *(argv if argv is not None else sys.argv[1:])])
+    if args.shards is not None:
+        return _sharded(args, names, command)
     t0 = time.monotonic()
     rep = campaign(
         args.inputs,
@@ -755,14 +881,78 @@ def main(argv: list[str] | None = None) -> int:
         args.start,
         progress=lambda s: print(s, flush=True),
         time_budget_s=args.minutes * 60 if args.minutes else None,
+        jobs=args.jobs,
     )
-    doc = {"command": " ".join(["python -m replay.testing.fuzz", *(argv or sys.argv[1:])]), **rep.to_json()}
+    doc = {"command": command, **rep.to_json()}
     doc["total_seconds"] = round(time.monotonic() - t0, 1)
     if args.json:
         args.json.write_text(json.dumps(doc, indent=1) + "\n")
     total = sum(c[UNHANDLED] for c in rep.counts.values())
     print(f"{total} unhandled of {sum(sum(c.values()) for c in rep.counts.values())} inputs")
     return 1 if total else 0
+
+
+def _seed_files(t: Target) -> list[Path]:
+    """The files of ``t``'s seeds: a bag seed is its whole folder."""
+    out: list[Path] = []
+    for s in t.seeds:
+        out += sorted(p for p in s.path.iterdir() if p.is_file()) if s.member else [s.path]
+    return out
+
+
+def _sharded(args: argparse.Namespace, names: list[str], command: str) -> int:
+    """``--shards``: a run that adds one shard per target, or (``--summary``) their sum."""
+    corpus = Path(tempfile.mkdtemp(prefix="replay-fuzz-corpus-"))
+    try:
+        every = targets(corpus)
+        code = fs.code_digest()
+        # the summary is of every target
+        digests = {n: fs.target_digest(_seed_files(every[n]), code) for n in _NAMES}
+        unhandled = 0
+        if not args.summary:
+            shards = fs.load_shards(args.shards)
+            share = args.minutes * 60 / len(names) if args.minutes else None
+            for name in names:
+                t0 = time.monotonic()
+                covered = fs.coverage(shards, name, args.seed, digests[name])
+                todo = (
+                    fs.gaps(covered, args.inputs) if args.fill else [[args.start, args.start + args.inputs]]
+                )
+                for a, b in todo:
+                    left = share - (time.monotonic() - t0) if share else None
+                    if left is not None and left <= 0:
+                        break
+                    print(f"{name}: inputs {a} to {b} of seed {args.seed}", flush=True)
+                    rep = campaign(
+                        b - a,
+                        args.seed,
+                        args.out,
+                        [name],
+                        a,
+                        corpus,
+                        lambda s: print(s, flush=True),
+                        left,
+                        jobs=args.jobs,
+                    )
+                    doc = rep.to_json()
+                    path = fs.write_shard(
+                        args.shards, name, args.seed, doc, digests[name], command, args.jobs
+                    )
+                    unhandled += rep.counts[name][UNHANDLED]
+                    print(f"{name}: wrote {path}", flush=True)
+        doc = fs.summary(args.shards, digests, BINARY)
+        if args.json:
+            args.json.write_text(json.dumps({"command": command, **doc}, indent=1) + "\n")
+        for name, r in doc["readers"].items():
+            stale = f", {r['stale_shards']} stale" if r["stale_shards"] else ""
+            print(
+                f"{name:14s} {r['inputs']:>9,} inputs, {r[UNHANDLED]} unhandled "
+                f"({r['shards']} shards{stale})" + ("  goal met" if r["goal_met"] else "")
+            )
+        print(f"goal ({doc['goal']}): {'met' if doc['goal_met'] else 'not met'}")
+        return 1 if unhandled or doc["total_unhandled"] else 0
+    finally:
+        shutil.rmtree(corpus, ignore_errors=True)
 
 
 _NAMES = (

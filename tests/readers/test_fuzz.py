@@ -9,15 +9,17 @@ from __future__ import annotations
 
 import json
 import random
+import re
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from replay.readers import LogReadError, detect_format, load_mapping, open_log
-from replay.testing import fuzz
+from replay.testing import fuzz, fuzz_shards
 
 #: inputs per reader in the CI campaign (10 readers: 5,000 inputs, about 1.5 min on 2 cores)
 CI_INPUTS = 500
@@ -92,6 +94,73 @@ def test_ci_campaign_has_no_unhandled_input(target, corpus, tmp_path):
     assert sum(counts.values()) == CI_INPUTS
     assert counts[fuzz.OK] + counts[fuzz.HANDLED] > 0
     assert not rep.unhandled, json.dumps(rep.unhandled[:5], indent=1)
+
+
+def test_parallel_parts_read_the_same_inputs(corpus, tmp_path):
+    one = fuzz.campaign(60, 3, names=["mapping", "parquet"], corpus=corpus)
+    two = fuzz.campaign(60, 3, names=["mapping", "parquet"], corpus=corpus, jobs=2)
+    assert two.counts == one.counts
+    assert two.ranges == one.ranges == {"mapping": [[0, 60]], "parquet": [[0, 60]]}
+
+
+# --------------------------------------------------------------------------- a campaign in shards
+
+
+def test_ranges_merge_and_leave_gaps():
+    assert fuzz_shards.merge_ranges([[5, 9], [0, 3], [3, 4], [8, 12], [20, 20]]) == [[0, 4], [5, 12]]
+    assert fuzz_shards.gaps([[0, 4], [5, 12]], 15) == [[4, 5], [12, 15]]
+    assert fuzz_shards.gaps([], 3) == [[0, 3]]
+    assert fuzz_shards.gaps([[0, 10]], 5) == []
+
+
+def test_shards_add_up_fill_the_gaps_and_go_stale(tmp_path, capsys):
+    shards = tmp_path / "shards"
+    common = [
+        "--shards",
+        str(shards),
+        "--targets",
+        "mapping",
+        "--seed",
+        "4",
+        "--out",
+        str(tmp_path / "found"),
+    ]
+    assert fuzz.main([*common, "--inputs", "30", "--start", "10"]) == 0
+    assert fuzz.main([*common, "--inputs", "50", "--fill", "--jobs", "2"]) == 0
+    files = sorted(p.name for p in shards.glob("*.json"))
+    # the first run read 10..40; the fill read what was left of 0..50
+    assert files == [
+        "mapping-seed4-0000000-0000010.json",
+        "mapping-seed4-0000010-0000040.json",
+        "mapping-seed4-0000040-0000050.json",
+    ]
+    assert fuzz.main([*common, "--summary", "--json", str(tmp_path / "sum.json")]) == 0
+    doc = json.loads((tmp_path / "sum.json").read_text())
+    r = doc["readers"]["mapping"]
+    assert r["inputs"] == 50 and r["shards"] == 3 and r["stale_shards"] == 0
+    assert r["ok"] + r["handled"] == 50 and not r["goal_met"] and not r["binary"]
+    # a shard read by other code (another digest) no longer counts; one read twice is refused
+    first = shards / files[0]
+    stale = json.loads(first.read_text())
+    stale["digest"] = "0" * 64
+    first.write_text(json.dumps(stale))
+    fuzz.main([*common, "--summary", "--json", str(tmp_path / "sum.json")])
+    r = json.loads((tmp_path / "sum.json").read_text())["readers"]["mapping"]
+    assert (r["inputs"], r["shards"], r["stale_shards"]) == (40, 2, 1)
+    (shards / "copy.json").write_text((shards / files[1]).read_text())
+    with pytest.raises(ValueError, match="both read input 10 of mapping"):
+        fuzz.main([*common, "--summary"])
+
+
+def test_the_digest_follows_the_code_and_the_seeds(tmp_path, corpus):
+    code = fuzz_shards.code_digest()
+    assert code == fuzz_shards.code_digest()
+    seeds = fuzz._seed_files(fuzz.targets(corpus)["mapping"])
+    d = fuzz_shards.target_digest(seeds, code)
+    copy = tmp_path / seeds[-1].name
+    copy.write_bytes(seeds[-1].read_bytes() + b"\n# changed\n")
+    assert fuzz_shards.target_digest([*seeds[:-1], copy], code) != d
+    assert fuzz_shards.target_digest(seeds, "x" * 64) != d
 
 
 # --------------------------------------------------------------------------- format by content and name
@@ -186,6 +255,21 @@ def test_a_metadata_entry_of_the_wrong_shape_is_named(tmp_path, corpus):
     meta.write_text(text)
     with pytest.raises(LogReadError, match=r"topics_with_message_count\[0\]: has no topic_metadata"):
         open_log(bag)
+
+
+@pytest.mark.parametrize("kind", ["sqlite3", "mcap"])
+def test_a_message_count_the_bag_cannot_hold_sizes_nothing(tmp_path, corpus, kind):
+    # the arrays are sized by metadata.yaml's counts: 10^12 would ask for terabytes
+    bag = _bag(tmp_path, corpus, kind)
+    meta = bag / "metadata.yaml"
+    before = open_log(bag)
+    text, n = re.subn(r"message_count: \d+", "message_count: 1000000000000", meta.read_text())
+    assert n >= 2
+    meta.write_text(text)
+    after = open_log(bag)
+    assert sorted(after.streams) == sorted(before.streams)
+    for name, s in before.streams.items():
+        np.testing.assert_array_equal(after.streams[name].values, s.values)
 
 
 def test_a_damaged_sqlite_file_is_a_log_read_error(tmp_path, corpus):
