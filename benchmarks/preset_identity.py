@@ -64,11 +64,20 @@ def main() -> int:
             t0 = time.perf_counter()
             hashes[name] = run_one(name, Path(tmp))
             print(f"{name}: {hashes[name]} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
-    record = {"participants": PARTICIPANTS, "trials": TRIALS, "metrics_parquet_sha256": hashes}
+    record = {
+        "participants": PARTICIPANTS,
+        "trials": TRIALS,
+        "metrics_parquet_sha256": hashes,
+        "libraries": libraries(),
+    }
     if args.write:
         args.write.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
     if args.check:
-        before = json.loads(args.check.read_text())["metrics_parquet_sha256"]
+        written = json.loads(args.check.read_text())
+        before = written["metrics_parquet_sha256"]
+        if written.get("libraries", {}) != record["libraries"]:
+            # a newer pyarrow writes the same table in other bytes; numpy or pin move last bits
+            print(f"note: written with {written.get('libraries')}, checked with {record['libraries']}")
         diff = [n for n in names if before.get(n) != hashes[n]]
         for n in diff:
             print(f"DIFFERENT: {n}: {before.get(n)} before, {hashes[n]} now")
@@ -76,6 +85,13 @@ def main() -> int:
         return 1 if diff else 0
     print(json.dumps(record, indent=2, sort_keys=True))
     return 0
+
+
+def libraries() -> dict[str, str]:
+    """The versions that decide the bytes beside the code: the Parquet writer and the numerics."""
+    from importlib import metadata
+
+    return {lib: metadata.version(lib) for lib in ("pyarrow", "numpy", "pin", "scipy")}
 
 
 if __name__ == "__main__":
