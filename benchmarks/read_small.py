@@ -39,16 +39,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     import replay
-    from replay.readers import open_log
+    from replay.readers import LogReadError, open_log
+
+    def read(f: Path) -> None:
+        try:
+            open_log(f)
+        except LogReadError:  # a bag that is refused (wrong_rmw_test): the time to say so
+            pass
 
     warnings.simplefilter("ignore")
     rows = {}
     for f in files():
-        open_log(f)
+        read(f)
         times = []
         for _ in range(args.repeats):
             t0 = time.perf_counter()
-            open_log(f)
+            read(f)
             times.append(time.perf_counter() - t0)
         name = f.relative_to(REALDATA if f.is_relative_to(REALDATA) else ROOT).as_posix()
         rows[name] = round(statistics.median(times) * 1e3, 2)
