@@ -56,6 +56,7 @@ FIXTURES = ROOT / "fixtures"
 REALDATA = ROOT.parent / "shared" / "realdata"
 DEADLINE_S = 10.0  # per input; a read of the largest seed takes well under a second
 HEADROOM = 2 << 30  # bytes of address space a read may take beyond the worker's and the file's
+PROGRESS_S = 60.0  # a part says how far it is once a minute
 
 OK, HANDLED, UNHANDLED = OUTCOMES
 _RAW = re.compile(r"\\x[0-9a-fA-F]{2}|\ufffd|\bb'|\bb\"")
@@ -753,10 +754,21 @@ def _one_target(
     counts = {OK: 0, HANDLED: 0, UNHANDLED: 0}
     t0 = time.monotonic()
     end = start
+    shown = t0
     with Worker(corpus) as w:
         for i in range(start, start + n):
-            if budget_s and time.monotonic() - t0 > budget_s:
+            now = time.monotonic()
+            if budget_s and now - t0 > budget_s:
                 break
+            if progress and now - shown >= PROGRESS_S:  # a long campaign says how far it is
+                shown = now
+                done = i - start
+                rate = done / (now - t0)
+                eta = (n - done) / rate if rate else float("inf")
+                progress(
+                    f"{t.name} {start:,}+: {done:,} of {n:,} read, {counts[UNHANDLED]} unhandled, "
+                    f"{rate:.0f}/s, {eta / 60:.0f} min to go"
+                )
             into = work / "in" / str(i % 2)
             if into.exists():
                 shutil.rmtree(into)
