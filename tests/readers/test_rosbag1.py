@@ -20,6 +20,7 @@ import pytest
 from rosbags.rosbag1 import Reader, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from replay.readers import open_log
 from replay.readers.columnar import decode_columns
 from replay.readers.errors import LogReadError
 from replay.readers.raw import RawLog
@@ -466,3 +467,25 @@ def test_many_chunks_written_by_rosbags(tmp_path: Path, compression) -> None:
 def test_msgtype_form() -> None:
     assert ros1_msgtype("geometry_msgs/WrenchStamped") == "geometry_msgs/msg/WrenchStamped"
     assert ros1_msgtype("geometry_msgs/msg/WrenchStamped") == "geometry_msgs/msg/WrenchStamped"
+
+
+def test_a_definition_that_clashes_with_noetic_is_named_and_the_rest_is_kept(tmp_path: Path) -> None:
+    # the bag's Point has no z: decoding keeps rosbags' Point and says so; its own Thing is added
+    msgdef = (
+        "geometry_msgs/Point p\nfloat64 w\n" + "=" * 80 + "\nMSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\n"
+    )
+    path = tmp_path / "clash.bag"
+    with Writer(path) as writer:
+        conn = writer.add_connection("/thing", "my_pkg/msg/Thing", msgdef=msgdef, md5sum="0" * 32)
+        for i in range(3):
+            writer.write(conn, 10**9 * (i + 1), struct.pack("<4d", i, 2.0 * i, 3.0 * i, 0.5))
+    for _ in range(2):  # the second read takes the definitions parsed and compiled by the first
+        log = open_log(path)
+        assert [w for w in log.warnings if "differs" in w] == [
+            "connection 0 (/thing): the bag's definition of geometry_msgs/msg/Point differs from "
+            "rosbags' ROS1 Noetic one; decoding uses rosbags' definition"
+        ]
+        (stream,) = log.streams.values()
+        assert stream.values.shape == (3, 4)
+        np.testing.assert_array_equal(stream.values[:, 2], [0.0, 3.0, 6.0])
+        np.testing.assert_array_equal(stream.values[:, 3], 0.5)
