@@ -221,6 +221,8 @@ class Target:
     seeds: list[Seed] = field(default_factory=list)
     owner: str = "replay/readers"  # where fixes go (for the report)
     json: bool = False  # half the inputs mutate the parsed JSON, not the bytes
+    #: the formats whose reader modules it runs (``fuzz_shards.FORMAT_MODULES``: its digest)
+    formats: tuple[str, ...] = ()
 
 
 def _read_log(path: Path) -> Any:
@@ -310,6 +312,7 @@ def targets(corpus: Path | None = None) -> dict[str, Target]:
             seeds=files((FIXTURES, "*.mcap"), (FIXTURES, "reaching/*.mcap"), (real, "ros2/*/*.mcap"))
             + [Seed(made["mcap"])],
             owner="replay/readers/mcap.py",
+            formats=("mcap",),
         ),
         Target(
             "ros1",
@@ -317,17 +320,31 @@ def targets(corpus: Path | None = None) -> dict[str, Target]:
             (lre,),
             seeds=files((real, "ros1/*.bag")) + [Seed(made["ros1"])],
             owner="replay/readers/rosbag1.py",
+            formats=("ros1",),
         ),
         Target(
-            "ros2-sqlite3", _read_log, (lre,), seeds=bags("sqlite3", None), owner="replay/readers/rosbag2.py"
+            "ros2-sqlite3",
+            _read_log,
+            (lre,),
+            seeds=bags("sqlite3", None),
+            owner="replay/readers/rosbag2.py",
+            formats=("ros2",),
         ),
-        Target("ros2-mcap", _read_log, (lre,), seeds=bags("mcap", None), owner="replay/readers/rosbag2.py"),
+        Target(
+            "ros2-mcap",
+            _read_log,
+            (lre,),
+            seeds=bags("mcap", None),
+            owner="replay/readers/rosbag2.py",
+            formats=("ros2", "mcap"),
+        ),
         Target(
             "metadata",
             _read_log,
             (lre,),
             seeds=bags("sqlite3", "metadata.yaml") + bags("mcap", "metadata.yaml"),
             owner="replay/readers/rosbag2.py",
+            formats=("ros2", "mcap"),
         ),
         Target(
             "csv",
@@ -335,9 +352,15 @@ def targets(corpus: Path | None = None) -> dict[str, Target]:
             (lre,),
             seeds=files((FIXTURES, "*.csv")) + [Seed(made["csv"])],
             owner="replay/readers/tabular.py",
+            formats=("table",),
         ),
         Target(
-            "parquet", _read_log, (lre,), seeds=[Seed(made["parquet"])], owner="replay/readers/tabular.py"
+            "parquet",
+            _read_log,
+            (lre,),
+            seeds=[Seed(made["parquet"])],
+            owner="replay/readers/tabular.py",
+            formats=("table",),
         ),
         Target(
             "mapping",
@@ -917,9 +940,8 @@ def _sharded(args: argparse.Namespace, names: list[str], command: str) -> int:
     corpus = Path(tempfile.mkdtemp(prefix="replay-fuzz-corpus-"))
     try:
         every = targets(corpus)
-        code = fs.code_digest()
         # the summary is of every target
-        digests = {n: fs.target_digest(_seed_files(every[n]), code) for n in _NAMES}
+        digests = {n: fs.target_digest(_seed_files(t), fs.code_digest(t.formats)) for n, t in every.items()}
         unhandled = 0
         if not args.summary:
             shards = fs.load_shards(args.shards)

@@ -5,13 +5,15 @@ per reader can be read in pieces, by several runs and processes, and added up. A
 JSON of one run for one target: the seed, the input ranges read (``[start, end)``), the outcomes,
 the seconds, and the *digest* of what decided them:
 
-- the code under test and the harness (``DIGESTED``: the readers, the log, the label store and
-  bodies, the fuzzer), file by file;
+- the code under test and the harness (``DIGESTED``: the readers of the formats the target
+  reads, the readers' shared modules, the log, the label store and bodies, the fuzzer), file by
+  file;
 - the versions of the libraries the readers stand on (``LIBRARIES``), of Python and of sqlite;
 - the bytes of the target's seed files.
 
 A shard counts only while its digest is the current one: a change to a reader, a library
-upgrade or a new seed file makes the older shards *stale*, and the campaign starts again.
+upgrade or a new seed file makes the older shards *stale*, and that target's campaign starts
+again.
 ``summary`` adds up the current shards per target; shards that overlap are refused rather than
 counted twice.
 """
@@ -32,7 +34,8 @@ ROOT = Path(__file__).resolve().parents[2]
 #: the outcomes an input can have (``replay.testing.fuzz`` names them), counted in each shard
 OUTCOMES = OK, HANDLED, UNHANDLED = ("ok", "handled", "unhandled")
 
-#: the files whose bytes decide how an input is read and classified (folders: every .py below)
+#: the files whose bytes decide how an input is read and classified (folders: every .py below),
+#: less the modules of formats a target does not read (``FORMAT_MODULES``)
 DIGESTED = (
     "replay/readers",
     "replay/log.py",
@@ -43,6 +46,17 @@ DIGESTED = (
     "replay/labeling/schema.py",
     "replay/testing/fuzz.py",
 )
+#: each format's own reader modules. A target's digest holds those of the formats it reads
+#: (``Target.formats``), so that fixing the ROS1 reader does not start the MCAP campaign again: a
+#: mutated MCAP file reaches the ROS1 reader only if its first 13 bytes become ``#ROSBAG V2.0``.
+#: The writers are in no digest: they make the corpus, whose bytes are hashed instead.
+FORMAT_MODULES = {
+    "mcap": ("mcap.py",),
+    "ros1": ("rosbag1.py",),
+    "ros2": ("rosbag2.py",),
+    "table": ("tabular.py", "table_layout.py"),
+    "writers": ("writers.py", "encode.py", "tabular_write.py", "recover.py"),
+}
 LIBRARIES = ("rosbags", "pyarrow", "zstandard", "lz4", "PyYAML", "numpy")
 GOAL = 1_000_000  # inputs per binary reader with none unhandled: the campaign's target
 
@@ -60,13 +74,18 @@ def merge_ranges(spans: Iterable[Iterable[int]]) -> list[list[int]]:
     return out
 
 
-def code_digest(root: Path = ROOT) -> str:
-    """sha256 of the ``DIGESTED`` files (paths and bytes), the library versions and Python's."""
+def code_digest(formats: Iterable[str], root: Path = ROOT) -> str:
+    """sha256 of the ``DIGESTED`` files (paths and bytes) that a target reading ``formats`` runs,
+    the library versions, and Python's and sqlite's."""
+    keep = {m for f in formats for m in FORMAT_MODULES[f]}
+    skip = {m for mods in FORMAT_MODULES.values() for m in mods} - keep
     h = hashlib.sha256()
     for entry in DIGESTED:
         base = root / entry
         files = sorted(base.rglob("*.py")) if base.is_dir() else [base]
         for f in files:
+            if f.parent.name == "readers" and f.name in skip:
+                continue
             h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
     for lib in LIBRARIES:
         try:

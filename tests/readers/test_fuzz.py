@@ -153,14 +153,41 @@ def test_shards_add_up_fill_the_gaps_and_go_stale(tmp_path, capsys):
 
 
 def test_the_digest_follows_the_code_and_the_seeds(tmp_path, corpus):
-    code = fuzz_shards.code_digest()
-    assert code == fuzz_shards.code_digest()
+    code = fuzz_shards.code_digest(("mcap",))
+    assert code == fuzz_shards.code_digest(("mcap",))
     seeds = fuzz._seed_files(fuzz.targets(corpus)["mapping"])
     d = fuzz_shards.target_digest(seeds, code)
     copy = tmp_path / seeds[-1].name
     copy.write_bytes(seeds[-1].read_bytes() + b"\n# changed\n")
     assert fuzz_shards.target_digest([*seeds[:-1], copy], code) != d
     assert fuzz_shards.target_digest(seeds, "x" * 64) != d
+
+
+def test_a_change_to_one_format_leaves_the_others_campaigns_current(tmp_path):
+    import shutil
+
+    root = tmp_path / "checkout"
+    for entry in fuzz_shards.DIGESTED:
+        src = fuzz.ROOT / entry
+        (root / entry).parent.mkdir(parents=True, exist_ok=True)
+        (shutil.copytree if src.is_dir() else shutil.copyfile)(src, root / entry)
+    formats = {"mcap": ("mcap",), "ros1": ("ros1",), "ros2-mcap": ("ros2", "mcap")}
+
+    def digests():
+        return {t: fuzz_shards.code_digest(f, root) for t, f in formats.items()}
+
+    before = digests()
+    assert before == {t: fuzz_shards.code_digest(f) for t, f in formats.items()}
+    (root / "replay/readers/rosbag1.py").write_text("# fixed\n", encoding="utf-8")
+    after = digests()
+    assert after["mcap"] == before["mcap"] and after["ros2-mcap"] == before["ros2-mcap"]
+    assert after["ros1"] != before["ros1"]
+    (root / "replay/readers/mcap.py").write_text("# fixed\n", encoding="utf-8")
+    again = digests()
+    assert again["ros1"] == after["ros1"] and again["mcap"] != after["mcap"]
+    assert again["ros2-mcap"] != after["ros2-mcap"]  # a ROS2 bag in MCAP storage reads MCAP
+    (root / "replay/readers/assemble.py").write_text("# shared\n", encoding="utf-8")
+    assert all(v != again[k] for k, v in digests().items())
 
 
 # --------------------------------------------------------------------------- format by content and name
