@@ -28,7 +28,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/replay bench --out benchmarks/latest.json
 
-# the long fuzz campaign over every reader (replay.testing.fuzz), in shards: FUZZ_INPUTS mutated
+# the long fuzz campaign over every reader (replay.testing.fuzz_campaign), in shards: FUZZ_INPUTS mutated
 # inputs per reader of seed FUZZ_SEED, FUZZ_JOBS processes at once; each run reads only the inputs
 # that no current shard in benchmarks/fuzz_shards/ covers (stopping after FUZZ_MINUTES, if set), so
 # runs add up; benchmarks/fuzz_campaign.json is their sum. Each input that crashes a reader is
@@ -39,7 +39,7 @@ FUZZ_JOBS    ?= $(shell nproc)
 FUZZ_TARGETS ?=
 FUZZ_MINUTES ?=
 fuzz: $(STAMP)
-	nice $(PY) -m replay.testing.fuzz --shards benchmarks/fuzz_shards --fill \
+	nice $(PY) -m replay.testing.fuzz_campaign --shards benchmarks/fuzz_shards --fill \
 		--inputs $(FUZZ_INPUTS) --seed $(FUZZ_SEED) --jobs $(FUZZ_JOBS) \
 		$(if $(FUZZ_TARGETS),--targets $(FUZZ_TARGETS)) $(if $(FUZZ_MINUTES),--minutes $(FUZZ_MINUTES)) \
 		--out tests/readers/fuzz_regressions --json benchmarks/fuzz_campaign.json

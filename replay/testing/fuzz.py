@@ -23,9 +23,8 @@ replays those under ``tests/readers/fuzz_regressions/``.
 
     python -m replay.testing.fuzz --inputs 100000 --seed 1 --out tests/readers/fuzz_regressions
 
-``--jobs N`` reads with N processes at once. ``--shards DIR`` writes what a run read as a shard
-(``replay.testing.fuzz_shards``), ``--fill`` reads only the inputs no current shard covers, and
-``--summary`` adds the shards up: ``make fuzz`` runs the campaign of 10^6 inputs per reader so.
+``--jobs N`` reads with N processes at once. The long campaign of 10^6 inputs per reader is read
+in shards that add up across runs: ``replay.testing.fuzz_campaign`` (``make fuzz``).
 """
 
 from __future__ import annotations
@@ -48,7 +47,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import fuzz_shards as fs
 from .fuzz_shards import OUTCOMES, merge_ranges
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -886,27 +884,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=None, help="stop after this long in all")
     ap.add_argument("--json", type=Path, default=None, help="write the counts here")
     ap.add_argument("--jobs", type=int, default=1, help="processes reading at once (default 1)")
-    ap.add_argument(
-        "--shards",
-        type=Path,
-        default=None,
-        help="write one shard per target here (replay.testing.fuzz_shards); with --fill, read only "
-        "the inputs of [0, --inputs) that no current shard there covers",
-    )
-    ap.add_argument("--fill", action="store_true", help="with --shards: the inputs not yet covered")
-    ap.add_argument(
-        "--summary", action="store_true", help="with --shards: add up the current shards, read nothing"
-    )
     args = ap.parse_args(argv)
-    if (args.fill or args.summary) and args.shards is None:
-        ap.error("--fill and --summary need --shards DIR")
-    names = [n for n in args.targets.split(",") if n] or list(_NAMES)
-    unknown = [n for n in names if n not in _NAMES]
-    if unknown:
-        ap.error(f"unknown target {unknown[0]!r}; the targets are {', '.join(_NAMES)}")
-    command = " ".join(["python -m replay.testing.fuzz", *(argv if argv is not None else sys.argv[1:])])
-    if args.shards is not None:
-        return _sharded(args, names, command)
+    names = parse_targets(ap, args.targets)
     t0 = time.monotonic()
     rep = campaign(
         args.inputs,
@@ -918,6 +897,7 @@ def main(argv: list[str] | None = None) -> int:
         time_budget_s=args.minutes * 60 if args.minutes else None,
         jobs=args.jobs,
     )
+    command = " ".join(["python -m replay.testing.fuzz", *(argv if argv is not None else sys.argv[1:])])
     doc = {"command": command, **rep.to_json()}
     doc["total_seconds"] = round(time.monotonic() - t0, 1)
     if args.json:
@@ -927,66 +907,13 @@ def main(argv: list[str] | None = None) -> int:
     return 1 if total else 0
 
 
-def _seed_files(t: Target) -> list[Path]:
-    """The files of ``t``'s seeds: a bag seed is its whole folder."""
-    out: list[Path] = []
-    for s in t.seeds:
-        out += sorted(p for p in s.path.iterdir() if p.is_file()) if s.member else [s.path]
-    return out
-
-
-def _sharded(args: argparse.Namespace, names: list[str], command: str) -> int:
-    """``--shards``: a run that adds one shard per target, or (``--summary``) their sum."""
-    corpus = Path(tempfile.mkdtemp(prefix="replay-fuzz-corpus-"))
-    try:
-        every = targets(corpus)
-        # the summary is of every target
-        digests = {n: fs.target_digest(_seed_files(t), fs.code_digest(t.formats)) for n, t in every.items()}
-        unhandled = 0
-        if not args.summary:
-            shards = fs.load_shards(args.shards)
-            share = args.minutes * 60 / len(names) if args.minutes else None
-            for name in names:
-                t0 = time.monotonic()
-                covered = fs.coverage(shards, name, args.seed, digests[name])
-                todo = (
-                    fs.gaps(covered, args.inputs) if args.fill else [[args.start, args.start + args.inputs]]
-                )
-                for a, b in todo:
-                    left = share - (time.monotonic() - t0) if share else None
-                    if left is not None and left <= 0:
-                        break
-                    print(f"{name}: inputs {a} to {b} of seed {args.seed}", flush=True)
-                    rep = campaign(
-                        b - a,
-                        args.seed,
-                        args.out,
-                        [name],
-                        a,
-                        corpus,
-                        lambda s: print(s, flush=True),
-                        left,
-                        jobs=args.jobs,
-                    )
-                    doc = rep.to_json()
-                    path = fs.write_shard(
-                        args.shards, name, args.seed, doc, digests[name], command, args.jobs
-                    )
-                    unhandled += rep.counts[name][UNHANDLED]
-                    print(f"{name}: wrote {path}", flush=True)
-        doc = fs.summary(args.shards, digests, BINARY)
-        if args.json:
-            args.json.write_text(json.dumps({"command": command, **doc}, indent=1) + "\n")
-        for name, r in doc["readers"].items():
-            stale = f", {r['stale_shards']} stale" if r["stale_shards"] else ""
-            print(
-                f"{name:14s} {r['inputs']:>9,} inputs, {r[UNHANDLED]} unhandled "
-                f"({r['shards']} shards{stale})" + ("  goal met" if r["goal_met"] else "")
-            )
-        print(f"goal ({doc['goal']}): {'met' if doc['goal_met'] else 'not met'}")
-        return 1 if unhandled or doc["total_unhandled"] else 0
-    finally:
-        shutil.rmtree(corpus, ignore_errors=True)
+def parse_targets(ap: argparse.ArgumentParser, text: str) -> list[str]:
+    """``--targets``: comma-separated names (empty: all); an unknown one is a usage error."""
+    names = [n for n in text.split(",") if n] or list(_NAMES)
+    unknown = [n for n in names if n not in _NAMES]
+    if unknown:
+        ap.error(f"unknown target {unknown[0]!r}; the targets are {', '.join(_NAMES)}")
+    return names
 
 
 _NAMES = (

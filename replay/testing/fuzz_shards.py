@@ -1,4 +1,4 @@
-"""A long fuzz campaign in shards: each run of ``replay.testing.fuzz --shards DIR`` adds files.
+"""A long fuzz campaign in shards: each run of ``replay.testing.fuzz_campaign`` adds some.
 
 Input ``i`` of a campaign seed is the same bytes on every machine, so a campaign of 10^6 inputs
 per reader can be read in pieces, by several runs and processes, and added up. A *shard* is the

@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from replay.readers import LogReadError, detect_format, load_mapping, open_log
-from replay.testing import fuzz, fuzz_shards
+from replay.testing import fuzz, fuzz_campaign, fuzz_shards
 
 #: inputs per reader in the CI campaign (10 readers: 5,000 inputs, about 1.5 min on 2 cores)
 CI_INPUTS = 500
@@ -125,8 +125,8 @@ def test_shards_add_up_fill_the_gaps_and_go_stale(tmp_path, capsys):
         "--out",
         str(tmp_path / "found"),
     ]
-    assert fuzz.main([*common, "--inputs", "30", "--start", "10"]) == 0
-    assert fuzz.main([*common, "--inputs", "50", "--fill", "--jobs", "2"]) == 0
+    assert fuzz_campaign.main([*common, "--inputs", "30", "--start", "10"]) == 0
+    assert fuzz_campaign.main([*common, "--inputs", "50", "--fill", "--jobs", "2"]) == 0
     files = sorted(p.name for p in shards.glob("*.json"))
     # the first run read 10..40; the fill read what was left of 0..50
     assert files == [
@@ -134,7 +134,7 @@ def test_shards_add_up_fill_the_gaps_and_go_stale(tmp_path, capsys):
         "mapping-seed4-0000010-0000040.json",
         "mapping-seed4-0000040-0000050.json",
     ]
-    assert fuzz.main([*common, "--summary", "--json", str(tmp_path / "sum.json")]) == 0
+    assert fuzz_campaign.main([*common, "--summary", "--json", str(tmp_path / "sum.json")]) == 0
     doc = json.loads((tmp_path / "sum.json").read_text())
     r = doc["readers"]["mapping"]
     assert r["inputs"] == 50 and r["shards"] == 3 and r["stale_shards"] == 0
@@ -144,18 +144,18 @@ def test_shards_add_up_fill_the_gaps_and_go_stale(tmp_path, capsys):
     stale = json.loads(first.read_text())
     stale["digest"] = "0" * 64
     first.write_text(json.dumps(stale))
-    fuzz.main([*common, "--summary", "--json", str(tmp_path / "sum.json")])
+    fuzz_campaign.main([*common, "--summary", "--json", str(tmp_path / "sum.json")])
     r = json.loads((tmp_path / "sum.json").read_text())["readers"]["mapping"]
     assert (r["inputs"], r["shards"], r["stale_shards"]) == (40, 2, 1)
     (shards / "copy.json").write_text((shards / files[1]).read_text())
-    with pytest.raises(ValueError, match="both read input 10 of mapping"):
-        fuzz.main([*common, "--summary"])
+    assert fuzz_campaign.main([*common, "--summary"]) == 2
+    assert "both read input 10 of mapping, seed 4" in capsys.readouterr().err
 
 
 def test_the_digest_follows_the_code_and_the_seeds(tmp_path, corpus):
     code = fuzz_shards.code_digest(("mcap",))
     assert code == fuzz_shards.code_digest(("mcap",))
-    seeds = fuzz._seed_files(fuzz.targets(corpus)["mapping"])
+    seeds = fuzz_campaign.seed_files(fuzz.targets(corpus)["mapping"])
     d = fuzz_shards.target_digest(seeds, code)
     copy = tmp_path / seeds[-1].name
     copy.write_bytes(seeds[-1].read_bytes() + b"\n# changed\n")
