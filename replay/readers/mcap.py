@@ -269,6 +269,8 @@ class _McapFile:
 
     # -- records ---------------------------------------------------------------------
     def record_at(self, pos: int) -> tuple[int, int]:
+        if not 0 <= pos < self.size:  # an offset from a damaged index (a u64: seek refuses 2^63)
+            raise Damaged(f"byte {pos}", f"a record offset past the end of the file at byte {self.size}")
         self.f.seek(pos)
         head = self.f.read(9)
         if len(head) < 9:

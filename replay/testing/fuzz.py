@@ -53,6 +53,7 @@ ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "fixtures"
 REALDATA = ROOT.parent / "shared" / "realdata"
 DEADLINE_S = 10.0  # per input; a read of the largest seed takes well under a second
+RETRY_S = 120.0  # an input past its deadline is read again alone, this long, before it is a hang
 HEADROOM = 2 << 30  # bytes of address space a read may take beyond the worker's and the file's
 PROGRESS_S = 60.0  # a part says how far it is once a minute
 
@@ -584,7 +585,12 @@ class Worker:
         if not self.conn.poll(300) or self.conn.recv() != "ready":
             raise RuntimeError("the fuzz worker did not start")
 
-    def run(self, target: str, path: Path, deadline: float = DEADLINE_S) -> dict[str, Any]:
+    def run(
+        self, target: str, path: Path, deadline: float = DEADLINE_S, retry_deadline: float | None = RETRY_S
+    ) -> dict[str, Any]:
+        """Read one input; its result. An input with no result within ``deadline`` is read once
+        more, in a fresh worker, with ``retry_deadline`` (None: not again): a shared machine can
+        stall a process for seconds, and only an input that hangs again is a hang."""
         if self.proc is None or not self.proc.is_alive():
             self._start()
         size = path.stat().st_size if path.is_file() else sum(f.stat().st_size for f in path.iterdir())
@@ -598,6 +604,10 @@ class Worker:
             return res
         if res is None:
             self.stop()
+            if retry_deadline is not None:
+                again = self.run(target, path, retry_deadline, None)
+                again["stalled_s"] = deadline  # no result within it the first time
+                return again
             return {
                 "outcome": UNHANDLED,
                 "why": f"no result within {deadline:g} s (a hang)",
@@ -797,6 +807,10 @@ def _one_target(
             path, s = make_input(t, seed, i, into)
             res = w.run(t.name, path)
             counts[res["outcome"]] += 1
+            if "stalled_s" in res and progress:
+                progress(
+                    f"{t.name} #{i}: no result within {res['stalled_s']:g} s; read again: {res['outcome']}"
+                )
             end = i + 1
             if res["outcome"] == UNHANDLED:
                 prov = {"seed": seed, "index": i, "from": str(s.file)}

@@ -63,6 +63,26 @@ def _sleep(path: Path) -> None:
     time.sleep(120)
 
 
+def _stall_once(path: Path) -> None:
+    # the first read stalls (as a busy machine can stall a process), the second does not
+    marker = path.with_suffix(".stalled")
+    if not marker.exists():
+        marker.write_text("")
+        time.sleep(120)
+
+
+def test_an_input_that_stalls_once_is_read_again_and_is_no_hang(tmp_path):
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    fuzz._TARGETS["stall"] = fuzz.Target("stall", _stall_once, (LogReadError,))
+    try:
+        with fuzz.Worker(tmp_path / "corpus") as w:
+            res = w.run("stall", empty, deadline=2, retry_deadline=30)
+    finally:
+        fuzz._TARGETS.clear()
+    assert res["outcome"] == fuzz.OK and res["stalled_s"] == 2
+
+
 def _allocate(path: Path) -> None:
     bytearray(fuzz.HEADROOM + (1 << 30))  # what a length field of 3 GiB would ask for
 
@@ -75,8 +95,9 @@ def test_a_hang_and_a_runaway_allocation_are_failures(tmp_path):
     fuzz._TARGETS["allocate"] = fuzz.Target("allocate", _allocate, (LogReadError,))
     try:
         with fuzz.Worker(tmp_path / "corpus") as w:
-            res = w.run("sleep", empty, deadline=3)
+            res = w.run("sleep", empty, deadline=3, retry_deadline=3)
             assert res["outcome"] == fuzz.UNHANDLED and "hang" in res["why"]
+            assert res["stalled_s"] == 3  # read twice: it hung both times
             res = w.run("allocate", empty, deadline=30)
             assert res["outcome"] == fuzz.UNHANDLED and res["exception"].startswith("MemoryError")
             assert w.run("mapping", empty, deadline=30)["outcome"] == fuzz.OK  # a fresh worker
@@ -188,6 +209,22 @@ def test_a_change_to_one_format_leaves_the_others_campaigns_current(tmp_path):
     assert again["ros2-mcap"] != after["ros2-mcap"]  # a ROS2 bag in MCAP storage reads MCAP
     (root / "replay/readers/assemble.py").write_text("# shared\n", encoding="utf-8")
     assert all(v != again[k] for k, v in digests().items())
+
+
+def test_the_committed_campaign_figures_are_the_sum_of_the_committed_shards():
+    # benchmarks/fuzz_campaign.json is what --summary made of benchmarks/fuzz_shards/ when it ran;
+    # recomputed here at the digests it names (a later change to a reader makes them stale, not wrong)
+    bench = fuzz.ROOT / "benchmarks"
+    written = bench / "fuzz_campaign.json"
+    if not written.is_file():
+        pytest.skip("no campaign has been summed yet (make fuzz)")
+    doc = json.loads(written.read_text())
+    digests = {name: r["digest"] for name, r in doc["readers"].items()}
+    again = fuzz_shards.summary(bench / "fuzz_shards", digests, fuzz.BINARY)
+    keys = ("inputs", "ok", "handled", "unhandled", "shards", "goal_met")
+    for name, r in doc["readers"].items():
+        assert {k: again["readers"][name][k] for k in keys} == {k: r[k] for k in keys}, name
+    assert again["goal_met"] == doc["goal_met"] and again["total_inputs"] == doc["total_inputs"]
 
 
 # --------------------------------------------------------------------------- format by content and name
