@@ -494,8 +494,17 @@ def _log_from_long_table(
         metadata = dict(info["metadata"])
         events = [Event.from_json(e) for e in info["events"]]
         segments = [Segment.from_json(g) for g in info["segments"]]
-    except (AttributeError, IndexError, KeyError, TypeError, ValueError, pa.ArrowException) as exc:
-        # JSON of the wrong shape (a list for an object, a number for a list) lands here too
+    except (
+        AttributeError,
+        IndexError,
+        KeyError,
+        TypeError,
+        ValueError,
+        OverflowError,
+        pa.ArrowException,
+    ) as exc:
+        # JSON of the wrong shape (a list for an object, a number for a list) lands here too, and
+        # a number no int can hold (an event at t_ns = Infinity: OverflowError)
         what = f"no key {exc}" if isinstance(exc, KeyError) else str(exc)
         raise LogReadError(path, f"key-value metadata {METADATA_KEY!r}", f"not readable: {what}") from None
     return Log.from_streams(streams, events, segments, metadata, warnings)
