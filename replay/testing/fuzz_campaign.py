@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         every = targets(corpus)
         current = digests(every)  # the sum is of every target, whichever this run reads
-        unhandled = 0 if args.summary else _read(args, names, every, current, corpus, command)
+        unhandled = 0 if args.summary else _read(args, names, current, corpus, command)
         try:
             doc = fs.summary(args.shards, current, BINARY)
         except ValueError as exc:  # two shards read the same inputs
@@ -82,7 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     return 1 if unhandled or doc["total_unhandled"] else 0
 
 
-def _read(args: argparse.Namespace, names: list[str], every, current, corpus: Path, command: str) -> int:
+def _read(
+    args: argparse.Namespace, names: list[str], current: dict[str, str], corpus: Path, command: str
+) -> int:
     """Read this run's inputs, one shard per target and range; the number unhandled."""
     shards = fs.load_shards(args.shards)
     share = args.minutes * 60 / len(names) if args.minutes else None
