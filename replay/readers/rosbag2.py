@@ -292,15 +292,28 @@ def _groups(groups: dict[int, tuple[list[int], list[bytes]]]) -> Iterator[RawBat
 _SALVAGE_QUERIES = 200_000  # at most this many queries narrow down the unreadable ids
 
 
+def _query_budget(f: Path) -> int:
+    """How many id-range queries the salvage of ``f`` may spend.
+
+    Narrowing down unreadable ids costs about two queries per id. A row needs at least its
+    2-byte cell pointer on a leaf page, so a file of n bytes holds fewer than n / 2 rows, and
+    ids written from 1 up (as ROS2 writes them) lie below that: a budget of n + 256 queries
+    follows every one of them, where a table's root page is unreadable too, without spending
+    ``_SALVAGE_QUERIES`` on ids that cannot be there. Ranges still waiting when it is spent
+    are each tried once, whole."""
+    return min(_SALVAGE_QUERIES, _size(f) + 256)
+
+
 def _salvage_messages(
     db: sqlite3.Connection, f: Path, topic_ids: dict, raw: RawLog, done: int, error: str
 ) -> Iterator[RawBatch]:
     """Salvage: the message rows of a damaged sqlite3 file that can still be read.
 
     Rows are read by ranges of ids; a range that fails is halved until the failing ids are
-    single rows (or the query budget is spent), which are skipped. The rows read are put in
-    the order of the normal read (timestamp, id); its first ``done`` rows were already handed
-    on by it (they come before the first unreadable row in that order), so they are skipped.
+    single rows (or the query budget, ``_query_budget``, is spent), which are skipped. The rows
+    read are put in the order of the normal read (timestamp, id); its first ``done`` rows were
+    already handed on by it (they come before the first unreadable row in that order), so they
+    are skipped.
     """
     try:
         lo, hi = db.execute("SELECT min(id), max(id) FROM messages").fetchone()
@@ -312,7 +325,7 @@ def _salvage_messages(
     rows: list[tuple[int, int, int, bytes]] = []
     lost: list[tuple[int, int]] = []
     todo = [(lo, hi)]  # a range that fails is halved; one that reads is read whole
-    queries = 0
+    queries, budget = 0, _query_budget(f)
     while todo:
         a, b = todo.pop()
         queries += 1
@@ -321,7 +334,7 @@ def _salvage_messages(
                 "SELECT timestamp, id, topic_id, data FROM messages WHERE id BETWEEN ? AND ?", (a, b)
             ).fetchall()
         except _SQL_ERRORS:
-            if a == b or queries >= _SALVAGE_QUERIES:
+            if a == b or queries >= budget:
                 lost.append((a, b))
             else:
                 m = (a + b) // 2
@@ -332,8 +345,9 @@ def _salvage_messages(
         ]
     rows.sort(key=lambda r: (r[0], r[1]))
     kept = rows[done:]
-    spans = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in _merge(lost)[:5])
-    more = " and more" if len(_merge(lost)) > 5 else ""
+    merged = _merge(lost)
+    spans = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in merged[:5])
+    more = " and more" if len(merged) > 5 else ""
     n_lost = sum(b - a + 1 for a, b in lost) if bounds == "known" else None
     lost_text = f"{n_lost} rows lost" if n_lost is not None else "an unknown number of rows lost"
     raw.warnings.append(

@@ -433,6 +433,39 @@ def test_sqlite_damaged_page_keeps_what_sqlite_can_read(tmp_path, sqlite_ok, pag
     assert "sqlite3" in one_line_error(bad)
 
 
+def test_sqlite_unreadable_messages_root_ends_within_what_the_file_could_hold(tmp_path, monkeypatch):
+    """Every query fails where the messages table's root page is damaged, and with its index's
+    root damaged too not even its range of ids is known: the search for readable ids then
+    spends about two queries per id the file could hold (a row needs at least a 2-byte cell
+    pointer), not its whole budget, and keeps nothing."""
+    from replay.readers import rosbag2
+
+    bad = tmp_path / "bag"
+    write_ros2(comanipulation_like(0.05, seed=5), bad, storage="sqlite3")
+    db = next(bad.glob("*.db3"))
+    with sqlite3.connect(db) as con:
+        roots = con.execute("SELECT rootpage FROM sqlite_master WHERE tbl_name = 'messages'").fetchall()
+        (page,) = con.execute("PRAGMA page_size").fetchone()
+    assert len(roots) == 2  # the table and its index on timestamps
+    data = bytearray(db.read_bytes())
+    for (root,) in roots:
+        data[(root - 1) * page : root * page] = b"\xa5" * page
+    db.write_bytes(bytes(data))
+    queries = []
+    connect = sqlite3.connect
+
+    def counting(*args, **kwargs):
+        con = connect(*args, **kwargs)
+        con.set_trace_callback(lambda sql: queries.append(sql) if "BETWEEN" in sql else None)
+        return con
+
+    monkeypatch.setattr(rosbag2.sqlite3, "connect", counting)
+    got, warnings = messages(bad, salvage=True)
+    assert not got
+    assert any("kept 0 rows" in w for w in warnings), warnings
+    assert any("an unknown number of rows lost" in w for w in warnings), warnings
+    assert 1000 < len(queries) <= len(data) + 256 + 64 < rosbag2._SALVAGE_QUERIES
+
 # -- replay recover ----------------------------------------------------------------------------
 
 
