@@ -269,13 +269,17 @@ def _sqlite_batches(
         db.close()
 
 
-#: sqlite3 raises UnicodeDecodeError where its own message (a damaged schema, quoted) is not UTF-8
-_SQL_ERRORS = (sqlite3.Error, UnicodeDecodeError)
+#: sqlite3 raises UnicodeDecodeError where its own message (a damaged schema, quoted) is not
+#: UTF-8, and MemoryError where sqlite reports SQLITE_NOMEM: a damaged record can make sqlite fail
+#: to allocate a value for one row (seen at 13 MiB resident), and the next query may read fine
+_SQL_ERRORS = (sqlite3.Error, UnicodeDecodeError, MemoryError)
 
 
 def _sql_problem(exc: Exception) -> str:
     if isinstance(exc, UnicodeDecodeError):
         return "its schema is damaged (sqlite's message about it is not even text)"
+    if isinstance(exc, MemoryError):
+        return "sqlite ran out of memory reading a row (a damaged record can ask for more than there is)"
     return str(exc)
 
 
