@@ -466,6 +466,7 @@ def test_sqlite_unreadable_messages_root_ends_within_what_the_file_could_hold(tm
     assert any("an unknown number of rows lost" in w for w in warnings), warnings
     assert 1000 < len(queries) <= len(data) + 256 + 64 < rosbag2._SALVAGE_QUERIES
 
+
 # -- replay recover ----------------------------------------------------------------------------
 
 
