@@ -464,6 +464,7 @@ def test_sqlite_unreadable_messages_root_ends_within_what_the_file_could_hold(tm
     assert not got
     assert any("kept 0 rows" in w for w in warnings), warnings
     assert any("an unknown number of rows lost" in w for w in warnings), warnings
+    # the budget, then each range still waiting tried once (at most 62 halvings of 1 to 2^62)
     assert 1000 < len(queries) <= len(data) + 256 + 64 < rosbag2._SALVAGE_QUERIES
 
 
